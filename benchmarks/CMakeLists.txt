@@ -1,0 +1,2 @@
+# Google Benchmark programs; libtorch is the side-by-side anchor where installed.
+find_package(benchmark REQUIRED)

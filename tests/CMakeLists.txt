@@ -1,0 +1,31 @@
+# One test executable per folder under tests/ (tests/core -> fec_core_tests), built from
+# every *_test.cpp in it, so adding a test file needs no CMake edit. tests/support holds
+# shared helpers (gradient checker, fixture loader) and is not a test folder.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+add_library(fec_test_support INTERFACE)
+target_include_directories(fec_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(fec_test_support INTERFACE
+  FEC_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+target_link_libraries(fec_test_support INTERFACE fec::fec GTest::gtest GTest::gtest_main)
+
+file(GLOB fec_test_dirs LIST_DIRECTORIES true RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}
+     ${CMAKE_CURRENT_SOURCE_DIR}/*)
+foreach(dir IN LISTS fec_test_dirs)
+  if(NOT IS_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${dir} OR dir STREQUAL "support" OR dir STREQUAL "data")
+    continue()
+  endif()
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})   # a folder with needs of its own (extra libraries, labels)
+    continue()
+  endif()
+  file(GLOB_RECURSE srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*_test.cpp)
+  if(NOT srcs)
+    continue()
+  endif()
+  set(exe fec_${dir}_tests)
+  add_executable(${exe} ${srcs})
+  target_link_libraries(${exe} PRIVATE fec_test_support)
+  gtest_discover_tests(${exe} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
+endforeach()
