@@ -1,0 +1,5 @@
+// fec/fec.hpp: the umbrella header. Including it brings in the whole toolkit;
+// per-area umbrellas (nn.hpp, rl.hpp, grounding.hpp, ...) bring in one area.
+#pragma once
+
+#include "fec/core/error.hpp"
