@@ -16,6 +16,7 @@ option(FEC_USE_OPENMP "Parallelise kernels with OpenMP" ON)
 option(FEC_USE_BLAS "Let Eigen call an external BLAS (EIGEN_USE_BLAS)" OFF)
 option(FEC_WITH_CURL "Build the HTTP reasoner on libcurl" ON)
 option(FEC_INSTALL "Generate the install rules" ${FEC_IS_TOP_LEVEL})
+option(FEC_WARNINGS_AS_ERRORS "Treat warnings in fec's own tests, examples and benchmarks as errors" OFF)
 
 if(FEC_IS_TOP_LEVEL AND NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -23,6 +24,7 @@ endif()
 
 list(APPEND CMAKE_MODULE_PATH "${PROJECT_SOURCE_DIR}/cmake")
 include(FecDependencies)
+include(FecWarnings)   # fec's own targets only; fec::fec forces no flags on consumers
 
 add_library(fec INTERFACE)
 add_library(fec::fec ALIAS fec)

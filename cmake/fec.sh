@@ -1,0 +1,118 @@
+#!/usr/bin/env bash
+# cmake/fec.sh: the one entry point behind the README's quick start and CI (.ci/run).
+#
+#   bash cmake/fec.sh quickstart [-- ARGS]   install what is missing, build (release preset),
+#                                            run the quickstart example with ARGS
+#   bash cmake/fec.sh test [--all] [-- ARGS] install what is missing, build (release preset),
+#                                            run ctest: every test but those labelled `long`
+#                                            (--all: those too); ARGS go to ctest
+#   bash cmake/fec.sh bench [-- ARGS]        the same for the benchmarks (bench preset, with
+#                                            libtorch side by side); ARGS go to each program
+#   bash cmake/fec.sh deps [--bench]         only install the missing Debian packages
+#
+# Environment: FEC_JOBS (parallel jobs, default: all cores), FEC_BUILD_DIR (build folder,
+# default build/<preset>), FEC_SKIP_DEPS=1 (do not look at or install packages).
+set -euo pipefail
+
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+
+packages=(build-essential cmake ninja-build pkg-config git libeigen3-dev nlohmann-json3-dev
+          libgtest-dev libgmock-dev libcli11-dev libstb-dev libcurl4-openssl-dev)
+bench_packages=(libbenchmark-dev libtorch-dev libopenblas0-pthread)
+jobs=${FEC_JOBS:-$(nproc 2>/dev/null || echo 2)}
+
+say() { printf 'fec.sh: %s\n' "$*" >&2; }
+die() { say "$*"; exit 1; }
+
+usage() { awk 'NR > 1 && !/^#/ { exit } NR > 1 { sub(/^# ?/, ""); print }' "${BASH_SOURCE[0]}"; }
+
+# Installs the packages among "$@" that dpkg does not list as installed; apt-get update runs
+# only when something has to be installed.
+install_missing() {
+  [ "${FEC_SKIP_DEPS:-0}" = 1 ] && return 0
+  if ! command -v dpkg-query >/dev/null; then
+    say "not a Debian system: make sure these are installed: $*"
+    return 0
+  fi
+  local missing=() p
+  for p in "$@"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
+  done
+  [ ${#missing[@]} -eq 0 ] && return 0
+  say "installing: ${missing[*]}"
+  local sudo=()
+  if [ "$(id -u)" -ne 0 ]; then
+    command -v sudo >/dev/null ||
+      die "need root to install ${missing[*]}: run as root, or install sudo, or: apt-get install ${missing[*]}"
+    sudo=(sudo)
+  fi
+  "${sudo[@]}" env DEBIAN_FRONTEND=noninteractive apt-get update -q
+  "${sudo[@]}" env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${missing[@]}"
+}
+
+# configure <preset>: configures the preset's build folder (FEC_BUILD_DIR overrides it);
+# sets $build.
+configure() {
+  local preset=$1
+  build=${FEC_BUILD_DIR:-build/$preset}
+  cmake --preset "$preset" -B "$build"
+}
+
+# find_program_in <folder> <name>: the path of the built executable <name> under <folder>.
+find_program_in() {
+  find "$1" -type f -name "$2" -perm -u+x -not -path '*/CMakeFiles/*' -print -quit
+}
+
+cmd_quickstart() {
+  if [ "${1:-}" = "--" ]; then shift; fi
+  install_missing "${packages[@]}"
+  configure release
+  ninja -C "$build" -t query fec_quickstart >/dev/null 2>&1 ||
+    die "the quickstart example (target fec_quickstart, examples/) is not in this checkout yet"
+  cmake --build "$build" --target fec_quickstart -j "$jobs"
+  local exe
+  exe=$(find_program_in "$build" fec_quickstart)
+  [ -n "$exe" ] || die "fec_quickstart was built but its executable is not under $build"
+  say "running $exe $*"
+  "$exe" "$@"
+}
+
+cmd_test() {
+  local preset=release
+  if [ "${1:-}" = "--all" ]; then preset=release-all; shift; fi
+  if [ "${1:-}" = "--" ]; then shift; fi
+  install_missing "${packages[@]}"
+  configure release
+  cmake --build "$build" -j "$jobs"
+  ctest --preset "$preset" --test-dir "$build" -j "$jobs" "$@"
+}
+
+cmd_bench() {
+  if [ "${1:-}" = "--" ]; then shift; fi
+  install_missing "${packages[@]}" "${bench_packages[@]}"
+  configure bench
+  cmake --build "$build" -j "$jobs"
+  local programs=() exe
+  while IFS= read -r exe; do programs+=("$exe"); done < <(
+    find "$build/benchmarks" -type f -perm -u+x -not -path '*/CMakeFiles/*' 2>/dev/null | sort)
+  [ ${#programs[@]} -gt 0 ] || die "no benchmark programs were built under $build/benchmarks"
+  for exe in "${programs[@]}"; do
+    say "running $exe $*"
+    "$exe" "$@"
+  done
+}
+
+command=${1:-help}
+[ $# -gt 0 ] && shift
+case "$command" in
+  quickstart|test|bench)
+    "cmd_$command" "$@"
+    ;;
+  deps)
+    if [ "${1:-}" = "--bench" ]; then install_missing "${packages[@]}" "${bench_packages[@]}"
+    else install_missing "${packages[@]}"; fi
+    ;;
+  help|-h|--help) usage ;;
+  *) usage >&2; die "unknown command '$command'" ;;
+esac
