@@ -1,0 +1,130 @@
+// fec/ops/reduce.hpp: sum, mean, var and max over all elements or chosen dimensions
+// (keepdim as in PyTorch; var uses Bessel's correction by default, torch.var's rule).
+#pragma once
+
+#include <algorithm>
+#include <vector>
+
+#include "fec/kernels/reduce.hpp"
+#include "fec/ops/detail.hpp"
+#include "fec/ops/shape.hpp"
+
+namespace fec {
+
+namespace ops::detail {
+
+/// Normalised, sorted, duplicate-free dims; empty `dims` means all of them.
+inline std::vector<index_t> reduction_dims(const Shape& shape, std::vector<index_t> dims, const char* call) {
+  const index_t rank = static_cast<index_t>(shape.size());
+  if (dims.empty()) {
+    for (index_t d = 0; d < rank; ++d) dims.push_back(d);
+    return dims;
+  }
+  for (auto& d : dims) d = normalize_dim(d, rank, call);
+  std::sort(dims.begin(), dims.end());
+  FEC_CHECK(std::adjacent_find(dims.begin(), dims.end()) == dims.end(), ShapeError, call,
+            ": a dimension appears twice in the reduction of shape ", to_string(shape));
+  return dims;
+}
+
+/// Shape after reducing `dims` (sorted), with or without the kept size-1 dims.
+inline Shape reduce_shape(const Shape& shape, const std::vector<index_t>& dims, bool keepdim) {
+  Shape out;
+  for (index_t d = 0; d < static_cast<index_t>(shape.size()); ++d) {
+    const bool reduced = std::binary_search(dims.begin(), dims.end(), d);
+    if (!reduced) out.push_back(shape[d]);
+    else if (keepdim) out.push_back(1);
+  }
+  return out;
+}
+
+/// Sum over sorted `dims`, result with the reduced dims kept as size 1.
+template <std::floating_point T>
+Tensor<T> sum_keepdim(const Tensor<T>& x, const std::vector<index_t>& dims) {
+  Tensor<T> r = x;
+  for (auto it = dims.rbegin(); it != dims.rend(); ++it) r = kernels::sum_dim(r, *it, true);
+  if (dims.empty()) r = r.clone();
+  return r;
+}
+
+}  // namespace ops::detail
+
+/// Sum over `dims` (all when empty).
+template <std::floating_point T>
+Var<T> sum(const Var<T>& x, std::vector<index_t> dims = {}, bool keepdim = false) {
+  const auto d = ops::detail::reduction_dims(x.shape(), std::move(dims), "sum()");
+  Tensor<T> r = ops::detail::sum_keepdim(x.value(), d).reshape(ops::detail::reduce_shape(x.shape(), d, keepdim));
+  return autograd::record(std::move(r), "sum", {&x}, [d](autograd::Node<T>& n) {
+    const Shape& in = n.inputs[0]->value.shape();
+    ops::detail::send(n, 0, kernels::broadcast_to(n.grad.reshape(ops::detail::reduce_shape(in, d, true)), in));
+  });
+}
+
+/// Mean over `dims` (all when empty).
+template <std::floating_point T>
+Var<T> mean(const Var<T>& x, std::vector<index_t> dims = {}, bool keepdim = false) {
+  const auto d = ops::detail::reduction_dims(x.shape(), std::move(dims), "mean()");
+  index_t count = 1;
+  for (index_t k : d) count *= x.shape()[k];
+  const T scale = count > 0 ? T(1) / T(count) : std::numeric_limits<T>::quiet_NaN();
+  Tensor<T> r = ops::detail::sum_keepdim(x.value(), d);
+  for (auto& v : r.span()) v *= scale;
+  r = r.reshape(ops::detail::reduce_shape(x.shape(), d, keepdim));
+  return autograd::record(std::move(r), "mean", {&x}, [d, scale](autograd::Node<T>& n) {
+    const Shape& in = n.inputs[0]->value.shape();
+    Tensor<T> g = kernels::map(n.grad, [scale](T v) { return v * scale; });
+    ops::detail::send(n, 0, kernels::broadcast_to(g.reshape(ops::detail::reduce_shape(in, d, true)), in));
+  });
+}
+
+/// Variance over `dims` with `correction` (1 = unbiased, torch.var's default; 0 = population).
+template <std::floating_point T>
+Var<T> var(const Var<T>& x, std::vector<index_t> dims = {}, index_t correction = 1, bool keepdim = false) {
+  const auto d = ops::detail::reduction_dims(x.shape(), std::move(dims), "var()");
+  index_t count = 1;
+  for (index_t k : d) count *= x.shape()[k];
+  const T denom = T(std::max<index_t>(count - correction, 0));
+  Tensor<T> m = ops::detail::sum_keepdim(x.value(), d);
+  for (auto& v : m.span()) v /= T(count);
+  Tensor<T> centered = kernels::zip(x.value(), m, std::minus<T>{}, "var()");
+  Tensor<T> r = ops::detail::sum_keepdim(kernels::map(centered, [](T c) { return c * c; }), d);
+  for (auto& v : r.span()) v /= denom;
+  r = r.reshape(ops::detail::reduce_shape(x.shape(), d, keepdim));
+  return autograd::record(std::move(r), "var", {&x}, [d, denom, centered](autograd::Node<T>& n) {
+    const Shape& in = n.inputs[0]->value.shape();
+    const Tensor<T> g = n.grad.reshape(ops::detail::reduce_shape(in, d, true));
+    ops::detail::send(n, 0, kernels::zip(centered, g, [denom](T c, T gv) { return T(2) * c * gv / denom; },
+                                         "var()"));
+  });
+}
+
+/// Max along `dim`; the gradient goes to the first maximal element (PyTorch's choice).
+template <std::floating_point T>
+Var<T> max(const Var<T>& x, index_t dim, bool keepdim = false) {
+  const index_t dn = normalize_dim(dim, x.dim(), "max()");
+  auto [values, arg] = kernels::max_dim(x.value(), dn, keepdim);
+  return autograd::record(std::move(values), "max", {&x}, [dn, arg = std::move(arg)](autograd::Node<T>& n) {
+    const Shape& in = n.inputs[0]->value.shape();
+    const auto v = kernels::reduce_view(in, dn);
+    Tensor<T> g = Tensor<T>::zeros(in);
+    for (index_t o = 0; o < v.outer; ++o)
+      for (index_t i = 0; i < v.inner; ++i)
+        g[(o * v.n + arg[o * v.inner + i]) * v.inner + i] = n.grad[o * v.inner + i];
+    ops::detail::send(n, 0, std::move(g));
+  });
+}
+
+/// Max of all elements (a scalar).
+template <std::floating_point T>
+Var<T> max(const Var<T>& x) {
+  FEC_CHECK(x.numel() > 0, ShapeError, "max(): empty tensor of shape ", to_string(x.shape()));
+  return max(reshape(x, {x.numel()}), 0, false);
+}
+
+/// Indices of the first maximum along `dim`.
+template <std::floating_point T>
+std::vector<index_t> argmax(const Tensor<T>& x, index_t dim) {
+  return kernels::max_dim(x, normalize_dim(dim, x.dim(), "argmax()"), false).second;
+}
+
+}  // namespace fec

@@ -1,0 +1,171 @@
+// fec/ops/shape.hpp: differentiable layout ops: reshape (a view), flatten, squeeze and
+// unsqueeze, permute and transpose, slice (Python slicing rules, with step), select,
+// index_select, concat, stack and broadcast_to.
+#pragma once
+
+#include <numeric>
+#include <vector>
+
+#include "fec/kernels/layout.hpp"
+#include "fec/ops/detail.hpp"
+
+namespace fec {
+
+/// A view with a new shape (one size may be -1); the gradient is reshaped back.
+template <std::floating_point T>
+Var<T> reshape(const Var<T>& x, Shape shape) {
+  return autograd::record(x.value().reshape(std::move(shape)), "reshape", {&x}, [](autograd::Node<T>& n) {
+    ops::detail::send(n, 0, n.grad.reshape(n.inputs[0]->value.shape()));
+  });
+}
+
+/// Merges dims start..end (inclusive, negative counts from the end) into one.
+template <std::floating_point T>
+Var<T> flatten(const Var<T>& x, index_t start = 0, index_t end = -1) {
+  if (x.dim() == 0) return reshape(x, {1});
+  const index_t s = normalize_dim(start, x.dim(), "flatten()"), e = normalize_dim(end, x.dim(), "flatten()");
+  FEC_CHECK(s <= e, ShapeError, "flatten(): start dim ", start, " after end dim ", end);
+  Shape shape(x.shape().begin(), x.shape().begin() + s);
+  index_t m = 1;
+  for (index_t d = s; d <= e; ++d) m *= x.shape()[d];
+  shape.push_back(m);
+  shape.insert(shape.end(), x.shape().begin() + e + 1, x.shape().end());
+  return reshape(x, std::move(shape));
+}
+
+/// Inserts a size-1 dimension at `dim` (in [-rank-1, rank]).
+template <std::floating_point T>
+Var<T> unsqueeze(const Var<T>& x, index_t dim) {
+  const index_t d = normalize_dim(dim, x.dim() + 1, "unsqueeze()");
+  Shape shape = x.shape();
+  shape.insert(shape.begin() + d, 1);
+  return reshape(x, std::move(shape));
+}
+
+/// Removes dimension `dim`, which must have size 1.
+template <std::floating_point T>
+Var<T> squeeze(const Var<T>& x, index_t dim) {
+  const index_t d = normalize_dim(dim, x.dim(), "squeeze()");
+  FEC_CHECK(x.shape()[d] == 1, ShapeError, "squeeze(): dimension ", dim, " of shape ", to_string(x.shape()),
+            " has size ", x.shape()[d], ", not 1");
+  Shape shape = x.shape();
+  shape.erase(shape.begin() + d);
+  return reshape(x, std::move(shape));
+}
+
+/// Reorders dimensions: out.shape[d] = x.shape[perm[d]].
+template <std::floating_point T>
+Var<T> permute(const Var<T>& x, std::vector<index_t> perm) {
+  const index_t rank = x.dim();
+  FEC_CHECK(static_cast<index_t>(perm.size()) == rank, ShapeError, "permute(): ", perm.size(),
+            " dims given for a tensor of shape ", to_string(x.shape()));
+  std::vector<bool> used(rank, false);
+  for (auto& p : perm) {
+    p = normalize_dim(p, rank, "permute()");
+    FEC_CHECK(!used[p], ShapeError, "permute(): dimension ", p, " appears twice");
+    used[p] = true;
+  }
+  return autograd::record(kernels::permute(x.value(), perm), "permute", {&x}, [perm](autograd::Node<T>& n) {
+    ops::detail::send(n, 0, kernels::permute(n.grad, kernels::inverse_permutation(perm)));
+  });
+}
+
+/// Swaps two dimensions.
+template <std::floating_point T>
+Var<T> transpose(const Var<T>& x, index_t d0, index_t d1) {
+  std::vector<index_t> perm(x.dim());
+  std::iota(perm.begin(), perm.end(), index_t{0});
+  std::swap(perm[normalize_dim(d0, x.dim(), "transpose()")], perm[normalize_dim(d1, x.dim(), "transpose()")]);
+  return permute(x, std::move(perm));
+}
+
+/// x[..., start:end:step, ...] along `dim`, with Python's rules: negative start/end count
+/// from the end, out-of-range bounds are clipped; step must be positive.
+template <std::floating_point T>
+Var<T> slice(const Var<T>& x, index_t dim, index_t start, index_t end, index_t step = 1) {
+  const index_t d = normalize_dim(dim, x.dim(), "slice()");
+  FEC_CHECK(step > 0, ValueError, "slice(): step must be positive, got ", step);
+  const index_t n = x.shape()[d];
+  auto clip = [n](index_t v) { return std::clamp<index_t>(v < 0 ? v + n : v, 0, n); };
+  const index_t s = clip(start), e = std::max(clip(end), s);
+  return autograd::record(kernels::slice(x.value(), d, s, e, step), "slice", {&x},
+                          [d, s, step](autograd::Node<T>& n) {
+                            Tensor<T> g = Tensor<T>::zeros(n.inputs[0]->value.shape());
+                            kernels::slice_scatter_add(g, n.grad, d, s, step);
+                            ops::detail::send(n, 0, std::move(g));
+                          });
+}
+
+/// Element `index` along `dim` (the dimension is removed); negative index from the end.
+template <std::floating_point T>
+Var<T> select(const Var<T>& x, index_t dim, index_t index) {
+  const index_t d = normalize_dim(dim, x.dim(), "select()");
+  const index_t n = x.shape()[d];
+  FEC_CHECK(index >= -n && index < n, ShapeError, "select(): index ", index, " out of range for dimension ",
+            dim, " of shape ", to_string(x.shape()));
+  const index_t i = index < 0 ? index + n : index;
+  return squeeze(slice(x, d, i, i + 1), d);
+}
+
+/// Rows `indices` along `dim` (repeats allowed; their gradients add up).
+template <std::floating_point T>
+Var<T> index_select(const Var<T>& x, index_t dim, std::vector<index_t> indices) {
+  const index_t d = normalize_dim(dim, x.dim(), "index_select()");
+  for (index_t& i : indices) {
+    FEC_CHECK(i >= -x.shape()[d] && i < x.shape()[d], ShapeError, "index_select(): index ", i,
+              " out of range for dimension ", dim, " of shape ", to_string(x.shape()));
+    if (i < 0) i += x.shape()[d];
+  }
+  return autograd::record(kernels::index_select(x.value(), d, indices), "index_select", {&x},
+                          [d, indices](autograd::Node<T>& n) {
+                            Tensor<T> g = Tensor<T>::zeros(n.inputs[0]->value.shape());
+                            kernels::index_add(g, d, indices, n.grad);
+                            ops::detail::send(n, 0, std::move(g));
+                          });
+}
+
+/// Joins tensors along `dim`; all other sizes must agree.
+template <std::floating_point T>
+Var<T> concat(const std::vector<Var<T>>& xs, index_t dim) {
+  FEC_CHECK(!xs.empty(), ValueError, "concat(): needs at least one tensor");
+  const Shape& first = xs.front().shape();
+  const index_t d = normalize_dim(dim, static_cast<index_t>(first.size()), "concat()");
+  std::vector<const Tensor<T>*> values;
+  for (const auto& x : xs) {
+    bool ok = x.dim() == static_cast<index_t>(first.size());
+    for (index_t k = 0; ok && k < x.dim(); ++k) ok = k == d || x.shape()[k] == first[k];
+    FEC_CHECK(ok, ShapeError, "concat(): shapes ", to_string(first), " and ", to_string(x.shape()),
+              " differ outside dimension ", dim);
+    values.push_back(&x.value());
+  }
+  return autograd::record(kernels::concat(values, d), "concat", xs, [d](autograd::Node<T>& n) {
+    index_t pos = 0;
+    for (std::size_t i = 0; i < n.inputs.size(); ++i) {
+      const index_t len = n.inputs[i]->value.shape()[d];
+      if (n.input_needs_grad(i)) ops::detail::send(n, i, kernels::slice(n.grad, d, pos, pos + len, 1));
+      pos += len;
+    }
+  });
+}
+
+/// Stacks same-shaped tensors along a new dimension `dim`.
+template <std::floating_point T>
+Var<T> stack(const std::vector<Var<T>>& xs, index_t dim) {
+  FEC_CHECK(!xs.empty(), ValueError, "stack(): needs at least one tensor");
+  std::vector<Var<T>> expanded;
+  for (const auto& x : xs) {
+    FEC_CHECK(x.shape() == xs.front().shape(), ShapeError, "stack(): shapes ", to_string(xs.front().shape()),
+              " and ", to_string(x.shape()), " differ");
+    expanded.push_back(unsqueeze(x, dim));
+  }
+  return concat(expanded, dim);
+}
+
+/// Broadcasts to `shape` (a materialised copy); the gradient is summed back.
+template <std::floating_point T>
+Var<T> broadcast_to(const Var<T>& x, const Shape& shape) {
+  return autograd::record(kernels::broadcast_to(x.value(), shape), "broadcast_to", {&x},
+                          [](autograd::Node<T>& n) { ops::detail::send(n, 0, n.grad); });
+}
+
+}  // namespace fec
