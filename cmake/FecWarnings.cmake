@@ -1,8 +1,10 @@
-# Warning flags for fec's own programs (tests, examples, benchmarks).
+# Warning flags and the language mode for fec's own programs (tests, examples, benchmarks):
+# ISO C++20 without GNU extensions (-std=c++20, not gnu++20), -Wall -Wextra -Wpedantic.
 #
-# They are set as directory options of the fec source tree, so they reach only the targets
+# They are set in the fec source tree's directory scope, so they reach only the targets
 # defined below it; the fec::fec INTERFACE target carries no flags, and a project that
 # consumes fec (installed, add_subdirectory or FetchContent) keeps its own.
+set(CMAKE_CXX_EXTENSIONS OFF)
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   add_compile_options(-Wall -Wextra -Wpedantic)
   if(FEC_WARNINGS_AS_ERRORS)
