@@ -1,0 +1,66 @@
+// kitchen/image.hpp: an RGB frame and PNG output of frame strips (stb_image_write).
+//
+// stb is header-only: exactly one .cpp of a program defines STB_IMAGE_WRITE_IMPLEMENTATION
+// before including this header (the kitchen programs and the kitchen tests do).
+#pragma once
+
+#include <algorithm>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <stb/stb_image_write.h>
+
+#include "fec/core/error.hpp"
+
+namespace fec::kitchen {
+
+/// A row-major RGB image, 3 bytes per pixel.
+struct Image {
+  int width = 0;
+  int height = 0;
+  std::vector<std::uint8_t> rgb;
+
+  std::uint8_t* pixel(int x, int y) { return rgb.data() + 3 * (static_cast<std::size_t>(y) * width + x); }
+  const std::uint8_t* pixel(int x, int y) const {
+    return rgb.data() + 3 * (static_cast<std::size_t>(y) * width + x);
+  }
+  bool operator==(const Image&) const = default;
+};
+
+/// Tiles rows of equally sized frames into one image (row r, column c), 2-pixel white gutters.
+/// Shorter rows leave their tail white.
+inline Image tile_strip(const std::vector<std::vector<Image>>& rows) {
+  FEC_CHECK(!rows.empty() && !rows.front().empty(), ValueError, "tile_strip(): no frames");
+  const int w = rows.front().front().width;
+  const int h = rows.front().front().height;
+  std::size_t cols = 0;
+  for (const auto& r : rows) cols = std::max(cols, r.size());
+  constexpr int gutter = 2;
+  Image out{static_cast<int>(cols) * (w + gutter) - gutter, static_cast<int>(rows.size()) * (h + gutter) - gutter, {}};
+  out.rgb.assign(static_cast<std::size_t>(out.width) * out.height * 3, 255);
+  for (std::size_t r = 0; r < rows.size(); ++r)
+    for (std::size_t c = 0; c < rows[r].size(); ++c) {
+      const Image& f = rows[r][c];
+      FEC_CHECK(f.width == w && f.height == h && f.rgb.size() == static_cast<std::size_t>(w) * h * 3, ValueError,
+                "tile_strip(): frame [", r, "][", c, "] is ", f.width, "x", f.height, ", expected ", w, "x", h);
+      for (int y = 0; y < h; ++y)
+        std::copy_n(f.pixel(0, y), 3 * w, out.pixel(static_cast<int>(c) * (w + gutter), static_cast<int>(r) * (h + gutter) + y));
+    }
+  return out;
+}
+
+/// Writes an image as PNG; IoError when the file cannot be written.
+inline void write_png(const std::string& path, const Image& img) {
+  FEC_CHECK(img.width > 0 && img.height > 0 && img.rgb.size() == static_cast<std::size_t>(img.width) * img.height * 3,
+            ValueError, "write_png(): malformed image ", img.width, "x", img.height, " with ", img.rgb.size(), " bytes");
+  const int ok = stbi_write_png(path.c_str(), img.width, img.height, 3, img.rgb.data(), img.width * 3);
+  FEC_CHECK(ok != 0, IoError, "write_png(): cannot write '", path, "'");
+}
+
+/// Writes rows of frames (e.g. row 0 with the robot, row 1 robot-free) as one PNG strip.
+inline void write_png_strip(const std::string& path, const std::vector<std::vector<Image>>& rows) {
+  write_png(path, tile_strip(rows));
+}
+
+}  // namespace fec::kitchen
