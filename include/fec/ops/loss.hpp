@@ -4,6 +4,7 @@
 // gradient, as torch does). Reduction: mean (default), sum or none.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 
@@ -75,11 +76,18 @@ Var<T> binary_cross_entropy_with_logits(const Var<T>& input, const Var<T>& targe
 }
 
 /// 0.5 (log(max(var, eps)) + (input - target)^2 / max(var, eps)) [+ 0.5 log(2 pi) if full].
-/// var has the input's shape, or one fewer trailing size (a shared variance per row).
+/// var has the input's shape, or a shared variance per row: input's shape with the last
+/// size 1, or without the last dimension (torch unsqueezes that one), or any shape that
+/// broadcasts to the input's.
 template <std::floating_point T>
-Var<T> gaussian_nll_loss(const Var<T>& input, const Var<T>& target, const Var<T>& var, bool full = false,
+Var<T> gaussian_nll_loss(const Var<T>& input, const Var<T>& target, const Var<T>& var_in, bool full = false,
                          std::type_identity_t<T> eps = T(1e-6), Reduction reduction = Reduction::Mean) {
   ops::detail::check_same_shape(input, target, "gaussian_nll_loss()");
+  // torch's homoscedastic case var [..., N] for input [..., N, D] is checked before any
+  // broadcast: without it var [N] would broadcast along D (wrong when N == D, an error otherwise).
+  const bool row_var = input.dim() >= 1 && var_in.dim() == input.dim() - 1 &&
+                       std::equal(var_in.shape().begin(), var_in.shape().end(), input.shape().begin());
+  const Var<T> var = row_var ? unsqueeze(var_in, -1) : var_in;
   FEC_CHECK(var.shape() == input.shape() || (var.dim() == input.dim() && var.shape().back() == 1) ||
                 broadcast_shapes(var.shape(), input.shape(), "gaussian_nll_loss()") == input.shape(),
             ShapeError, "gaussian_nll_loss(): var ", to_string(var.shape()), " does not fit input ",
