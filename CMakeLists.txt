@@ -16,6 +16,7 @@ option(FEC_USE_OPENMP "Parallelise kernels with OpenMP" ON)
 option(FEC_USE_BLAS "Let Eigen call an external BLAS (EIGEN_USE_BLAS)" OFF)
 option(FEC_WITH_CURL "Build the HTTP reasoner on libcurl" ON)
 option(FEC_INSTALL "Generate the install rules" ${FEC_IS_TOP_LEVEL})
+option(FEC_NATIVE_ARCH "Compile fec's own programs with -march=native" OFF)
 option(FEC_WARNINGS_AS_ERRORS "Treat warnings in fec's own tests, examples and benchmarks as errors" OFF)
 
 if(FEC_IS_TOP_LEVEL AND NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)

@@ -16,3 +16,10 @@ elseif(MSVC)
     add_compile_options(/WX)
   endif()
 endif()
+
+# FEC_NATIVE_ARCH: compile fec's own programs for this machine's CPU (AVX2/FMA/AVX-512),
+# as libtorch's kernels are (it dispatches at run time). The bench preset turns it on so
+# the side-by-side ratios compare like with like; tests stay generic.
+if(FEC_NATIVE_ARCH AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  add_compile_options(-march=native)
+endif()
