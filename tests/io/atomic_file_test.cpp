@@ -1,0 +1,136 @@
+// Tests of fec/io/atomic_file.hpp: new and replaced files, a producer that throws mid-write,
+// a process that dies mid-write (a real crash, in a forked child), and failures that must
+// leave the old file and no temporary behind.
+#include "fec/io/atomic_file.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <stdexcept>
+#include <string>
+
+#include "io_test_util.hpp"
+
+namespace fec::io {
+namespace {
+
+using test::read_file;
+using test::TempDir;
+using test::to_bytes;
+
+TEST(AtomicWrite, CreatesNewFile) {
+  TempDir dir;
+  const auto path = dir / "new.bin";
+  atomic_write(path, to_bytes("hello"));
+  EXPECT_EQ(read_file(path), to_bytes("hello"));
+  EXPECT_EQ(dir.listing(), std::vector<std::string>{"new.bin"});
+}
+
+TEST(AtomicWrite, ReplacesExistingFileAndHandlesLargeWrites) {
+  TempDir dir;
+  const auto path = dir / "model.bin";
+  atomic_write(path, to_bytes("old content"));
+  // Mixed small and large appends, crossing the internal 64 KiB buffer.
+  std::string big(300000, 'x');
+  for (std::size_t i = 0; i < big.size(); ++i) big[i] = static_cast<char>('a' + i % 26);
+  atomic_write(path, [&](AtomicFile& f) {
+    f.write(std::string_view("head:"));
+    f.write(std::string_view(big).substr(0, 70000));
+    f.write(std::string_view(big).substr(70000, 10));
+    f.write(std::string_view(big).substr(70010));
+    EXPECT_EQ(f.bytes_written(), 5 + big.size());
+  });
+  EXPECT_EQ(read_file(path), to_bytes("head:" + big));
+  EXPECT_EQ(dir.listing(), std::vector<std::string>{"model.bin"});
+}
+
+TEST(AtomicWrite, ProducerThrowingMidWriteKeepsOldFile) {
+  TempDir dir;
+  const auto path = dir / "ckpt.bin";
+  atomic_write(path, to_bytes("previous checkpoint"));
+  std::filesystem::path temp;
+  EXPECT_THROW(atomic_write(path,
+                            [&](AtomicFile& f) {
+                              f.write(std::string(200000, 'n'));  // some of it reaches the disk
+                              temp = f.temp_path();
+                              EXPECT_TRUE(std::filesystem::exists(temp));
+                              throw std::runtime_error("simulated failure mid-write");
+                            }),
+               std::runtime_error);
+  EXPECT_EQ(read_file(path), to_bytes("previous checkpoint"));
+  EXPECT_FALSE(std::filesystem::exists(temp));
+  EXPECT_EQ(dir.listing(), std::vector<std::string>{"ckpt.bin"});
+}
+
+// A real crash: the child process dies (no unwinding, no destructors) half-way through the
+// write. The old file must be intact; the stray temporary is the only trace.
+TEST(AtomicWriteDeathTest, ProcessDyingMidWriteKeepsOldFile) {
+  // "fast": the child is a plain fork that runs only the statement, in this directory (a
+  // "threadsafe" child would re-run the whole test and make a directory of its own).
+  GTEST_FLAG_SET(death_test_style, "fast");
+  TempDir dir;
+  const auto path = dir / "ckpt.bin";
+  atomic_write(path, to_bytes("previous checkpoint"));
+  EXPECT_EXIT(atomic_write(path,
+                           [](AtomicFile& f) {
+                             f.write(std::string(200000, 'n'));
+                             std::_Exit(7);
+                           }),
+              ::testing::ExitedWithCode(7), "");
+  EXPECT_EQ(read_file(path), to_bytes("previous checkpoint"));
+  bool stray = false;
+  for (const auto& name : dir.listing()) {
+    if (name == "ckpt.bin") continue;
+    EXPECT_EQ(name.rfind(".ckpt.bin.fec-tmp-", 0), 0u) << name;
+    stray = true;
+  }
+  EXPECT_TRUE(stray);  // the child did get as far as creating and writing its temporary
+}
+
+TEST(AtomicWrite, MissingDirectoryIsIoError) {
+  TempDir dir;
+  try {
+    atomic_write(dir / "no_such_dir" / "x.bin", to_bytes("data"));
+    FAIL() << "expected IoError";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("x.bin"), std::string::npos) << e.what();
+  }
+  EXPECT_TRUE(dir.listing().empty());
+}
+
+TEST(AtomicWrite, RenameOntoDirectoryFailsAndCleansUp) {
+  TempDir dir;
+  std::filesystem::create_directory(dir / "occupied");
+  std::filesystem::create_directory(dir / "occupied" / "child");  // non-empty: rename must fail
+  EXPECT_THROW(atomic_write(dir / "occupied", to_bytes("data")), IoError);
+  EXPECT_TRUE(std::filesystem::is_directory(dir / "occupied" / "child"));
+  EXPECT_EQ(dir.listing(), std::vector<std::string>{"occupied"});
+}
+
+TEST(AtomicFile, UncommittedFileIsDiscarded) {
+  TempDir dir;
+  {
+    AtomicFile f(dir / "a.bin");
+    f.write(std::string_view("partial"));
+    EXPECT_TRUE(std::filesystem::exists(f.temp_path()));
+  }
+  EXPECT_TRUE(dir.listing().empty());
+}
+
+TEST(AtomicFile, UseAfterCommitIsAnError) {
+  TempDir dir;
+  AtomicFile f(dir / "a.bin");
+  f.write(std::string_view("x"));
+  f.commit();
+  EXPECT_THROW(f.write(std::string_view("y")), IoError);
+  EXPECT_THROW(f.commit(), IoError);
+  EXPECT_EQ(read_file(dir / "a.bin"), to_bytes("x"));
+}
+
+TEST(AtomicFile, PathWithoutFileNameIsRejected) {
+  EXPECT_THROW(AtomicFile(std::filesystem::path("")), IoError);
+  EXPECT_THROW(AtomicFile(std::filesystem::path("some/dir/")), IoError);
+}
+
+}  // namespace
+}  // namespace fec::io
