@@ -10,8 +10,8 @@
 #                                            libtorch side by side); ARGS go to each program
 #   bash cmake/fec.sh deps [--bench]         only install the missing Debian packages
 #
-# Environment: FEC_JOBS (parallel jobs, default: all cores), FEC_BUILD_DIR (build folder,
-# default build/<preset>), FEC_SKIP_DEPS=1 (do not look at or install packages).
+# Each preset builds in build/<preset> (CMakePresets.json). Environment: FEC_JOBS (parallel
+# jobs, default: all cores), FEC_SKIP_DEPS=1 (do not look at or install packages).
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -51,17 +51,16 @@ install_missing() {
   "${sudo[@]}" env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${missing[@]}"
 }
 
-# configure <preset>: configures the preset's build folder (FEC_BUILD_DIR overrides it);
-# sets $build.
+# configure <preset>: configures the preset; sets $build to its folder (binaryDir in
+# CMakePresets.json: build/<preset>).
 configure() {
-  local preset=$1
-  build=${FEC_BUILD_DIR:-build/$preset}
-  cmake --preset "$preset" -B "$build"
+  build=build/$1
+  cmake --preset "$1"
 }
 
-# find_program_in <folder> <name>: the path of the built executable <name> under <folder>.
-find_program_in() {
-  find "$1" -type f -name "$2" -perm -u+x -not -path '*/CMakeFiles/*' -print -quit
+# find_programs <folder> [<name>]: the built executables under <folder> (named <name>).
+find_programs() {
+  find "$1" -type f ${2:+-name "$2"} -perm -u+x -not -path '*/CMakeFiles/*' 2>/dev/null | sort
 }
 
 cmd_quickstart() {
@@ -70,32 +69,31 @@ cmd_quickstart() {
   configure release
   ninja -C "$build" -t query fec_quickstart >/dev/null 2>&1 ||
     die "the quickstart example (target fec_quickstart, examples/) is not in this checkout yet"
-  cmake --build "$build" --target fec_quickstart -j "$jobs"
+  cmake --build --preset release --target fec_quickstart -j "$jobs"
   local exe
-  exe=$(find_program_in "$build" fec_quickstart)
+  exe=$(find_programs "$build" fec_quickstart | head -n 1)
   [ -n "$exe" ] || die "fec_quickstart was built but its executable is not under $build"
   say "running $exe $*"
   "$exe" "$@"
 }
 
 cmd_test() {
-  local preset=release
-  if [ "${1:-}" = "--all" ]; then preset=release-all; shift; fi
+  local tests=release
+  if [ "${1:-}" = "--all" ]; then tests=release-all; shift; fi
   if [ "${1:-}" = "--" ]; then shift; fi
   install_missing "${packages[@]}"
   configure release
-  cmake --build "$build" -j "$jobs"
-  ctest --preset "$preset" --test-dir "$build" -j "$jobs" "$@"
+  cmake --build --preset release -j "$jobs"
+  ctest --preset "$tests" -j "$jobs" "$@"
 }
 
 cmd_bench() {
   if [ "${1:-}" = "--" ]; then shift; fi
   install_missing "${packages[@]}" "${bench_packages[@]}"
   configure bench
-  cmake --build "$build" -j "$jobs"
+  cmake --build --preset bench -j "$jobs"
   local programs=() exe
-  while IFS= read -r exe; do programs+=("$exe"); done < <(
-    find "$build/benchmarks" -type f -perm -u+x -not -path '*/CMakeFiles/*' 2>/dev/null | sort)
+  while IFS= read -r exe; do programs+=("$exe"); done < <(find_programs "$build/benchmarks")
   [ ${#programs[@]} -gt 0 ] || die "no benchmark programs were built under $build/benchmarks"
   for exe in "${programs[@]}"; do
     say "running $exe $*"
