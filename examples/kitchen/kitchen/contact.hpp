@@ -92,7 +92,7 @@ inline std::span<const Pusher> pushers(SceneKind scene) {
 
 /// Coordinate of the end effector along a held joint: metres along the axis, or its angle
 /// around the door hinge (same sense as the door angle).
-inline double held_coordinate(const SceneState& s, JointId j, const Vec3& e) {
+inline double held_coordinate(JointId j, const Vec3& e) {
   if (j == JointId::door) {
     const Vec3 h = layout::robocasa_hinge();
     return std::atan2(-(e.y() - h.y()), e.x() - h.x());
@@ -147,11 +147,11 @@ inline void update_grasp(SceneState& s) {
     }
     if (ee.holding == Handle::none) return;
     const JointId j = joint_of(ee.holding);
-    ee.grasp_offset = joint(s, j) - held_coordinate(s, j, ee.position);
+    ee.grasp_offset = joint(s, j) - held_coordinate(j, ee.position);
   }
   const JointId j = joint_of(ee.holding);
   double& q = joint(s, j);
-  double lag = held_coordinate(s, j, ee.position) + ee.grasp_offset - q;
+  double lag = held_coordinate(j, ee.position) + ee.grasp_offset - q;
   if (j == JointId::door) lag = wrap_angle(lag);
   q = joint_range(s.scene, j).clamp(q + kFollowGain * lag);
   if (layout::handle_bar(s, ee.holding).distance(ee.position) > kGraspBreak) ee.holding = Handle::none;

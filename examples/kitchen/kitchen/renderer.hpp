@@ -41,7 +41,7 @@ struct Camera {
 inline Camera static_camera(SceneKind scene, int width = 64, int height = 64) {
   if (scene == SceneKind::calvin)
     return {Vec3(0.75, -1.00, 0.95), Vec3(0.02, 0.18, 0.0), Vec3::UnitZ(), 42.0, width, height};
-  return {Vec3(-0.70, -1.00, 0.80), Vec3(0.0, 0.12, -0.18), Vec3::UnitZ(), 45.0, width, height};
+  return {Vec3(-0.75, -0.70, 0.45), Vec3(0.02, 0.10, -0.20), Vec3::UnitZ(), 50.0, width, height};
 }
 
 /// The camera in the gripper, looking along the approach axis (CALVIN's is 84x84).

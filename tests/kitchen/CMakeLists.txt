@@ -1,0 +1,8 @@
+# fec_kitchen_tests: the analytic kitchen (examples/kitchen). Defined here rather than by the
+# generic per-folder rule because it needs the kitchen's include directory; that directory is
+# added directly so the tests build even when FEC_BUILD_EXAMPLES is off.
+file(GLOB kitchen_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
+add_executable(fec_kitchen_tests ${kitchen_test_srcs})
+target_include_directories(fec_kitchen_tests PRIVATE ${PROJECT_SOURCE_DIR}/examples/kitchen)
+target_link_libraries(fec_kitchen_tests PRIVATE fec_test_support)
+gtest_discover_tests(fec_kitchen_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS kitchen)
