@@ -58,9 +58,9 @@ configure() {
   cmake --preset "$1"
 }
 
-# find_programs <folder> [<name>]: the built executables under <folder> (named <name>).
+# find_programs <folder> <name pattern>: the built executables under <folder>, sorted.
 find_programs() {
-  find "$1" -type f ${2:+-name "$2"} -perm -u+x -not -path '*/CMakeFiles/*' 2>/dev/null | sort
+  find "$1" -type f -name "$2" -perm -u+x -not -path '*/CMakeFiles/*' 2>/dev/null | sort
 }
 
 cmd_quickstart() {
@@ -70,8 +70,8 @@ cmd_quickstart() {
   ninja -C "$build" -t query fec_quickstart >/dev/null 2>&1 ||
     die "the quickstart example (target fec_quickstart, examples/) is not in this checkout yet"
   cmake --build --preset release --target fec_quickstart -j "$jobs"
-  local exe
-  exe=$(find_programs "$build" fec_quickstart | head -n 1)
+  local exe=""
+  IFS= read -r exe < <(find_programs "$build" fec_quickstart) || true
   [ -n "$exe" ] || die "fec_quickstart was built but its executable is not under $build"
   say "running $exe $*"
   "$exe" "$@"
@@ -93,8 +93,8 @@ cmd_bench() {
   configure bench
   cmake --build --preset bench -j "$jobs"
   local programs=() exe
-  while IFS= read -r exe; do programs+=("$exe"); done < <(find_programs "$build/benchmarks")
-  [ ${#programs[@]} -gt 0 ] || die "no benchmark programs were built under $build/benchmarks"
+  while IFS= read -r exe; do programs+=("$exe"); done < <(find_programs "$build/benchmarks" 'fec_*_bench')
+  [ ${#programs[@]} -gt 0 ] || die "no benchmark programs (fec_*_bench) were built under $build/benchmarks"
   for exe in "${programs[@]}"; do
     say "running $exe $*"
     "$exe" "$@"
