@@ -29,9 +29,9 @@ Tensor<T> softmax_forward(const Tensor<T>& x, index_t dim, bool log) {
         for (index_t r = 0; r < v.n; ++r) m = std::max(m, src[r * v.inner]);
         T s = 0;
         for (index_t r = 0; r < v.n; ++r) s += std::exp(src[r * v.inner] - m);
-        if (log) {
-          const T ls = std::log(s) + m;
-          for (index_t r = 0; r < v.n; ++r) dst[r * v.inner] = src[r * v.inner] - ls;
+        if (log) {  // (x - m) - log(s): adding m to log(s) first would round away digits of it
+          const T ls = std::log(s);
+          for (index_t r = 0; r < v.n; ++r) dst[r * v.inner] = (src[r * v.inner] - m) - ls;
         } else {
           for (index_t r = 0; r < v.n; ++r) dst[r * v.inner] = std::exp(src[r * v.inner] - m) / s;
         }
