@@ -1,0 +1,148 @@
+// fec/kernels/conv.hpp: convolution forward and backward on raw contiguous buffers, no
+// autograd. Lowered to kernels::gemm through vol2col (kernels/im2col.hpp): per sample and
+// group, Y_g = W_g * col_g (+ bias), dCol_g = W_g^T dY_g (then col2vol), dW_g += dY_g col_g^T.
+// A 1x1(x1) convolution with stride 1 and no padding skips the column buffer: the sample
+// itself is the [C_in, P] matrix. The same three kernels give the transposed convolution
+// (its forward is this backward-data, see ops/conv.hpp).
+//
+// Threads: with at least one sample per thread the batch is split into one contiguous
+// chunk per thread and each GEMM runs serially inside it; with fewer samples they run one
+// after another and Eigen threads each GEMM. Weight gradients of chunks are summed in
+// chunk order, so a result depends only on the inputs and the thread count.
+#pragma once
+
+#include <algorithm>
+#include <vector>
+
+#include "fec/core/parallel.hpp"
+#include "fec/core/tensor.hpp"
+#include "fec/kernels/gemm.hpp"
+#include "fec/kernels/im2col.hpp"
+
+namespace fec::kernels {
+
+namespace detail {
+
+/// Chunks the batch is split into: one per thread when every thread gets a sample, else 1.
+inline index_t batch_chunks(index_t batch) {
+  const index_t threads = num_threads();
+  return (threads > 1 && batch >= threads && !in_parallel_region()) ? threads : 1;
+}
+
+/// body(chunk, n0, n1) for the chunks of [0, batch), in parallel.
+template <class Body>
+void for_each_batch_chunk(index_t batch, index_t chunks, Body&& body) {
+  parallel_for(0, chunks, 1, [&](index_t c0, index_t c1) {
+    for (index_t c = c0; c < c1; ++c) body(c, batch * c / chunks, batch * (c + 1) / chunks);
+  });
+}
+
+}  // namespace detail
+
+/// y [N, C_out, OD, OH, OW] = conv(x [N, C_in, D, H, W], w [C_out, C_in/groups, kd, kh, kw]) + bias.
+/// bias may be null.
+template <std::floating_point T>
+void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, T* y) {
+  const index_t P = g.out_plane(), K = g.group_k(), cog = g.out_channels / g.groups;
+  const index_t xs = g.in_channels * g.in_plane(), ys = g.out_channels * P;
+  const bool direct = g.is_pointwise();
+  detail::for_each_batch_chunk(g.batch, detail::batch_chunks(g.batch), [&](index_t, index_t n0, index_t n1) {
+    Tensor<T> ws = direct ? Tensor<T>() : Tensor<T>::empty({g.in_channels * g.kernel_volume() * P});
+    for (index_t n = n0; n < n1; ++n) {
+      const T* col = x + n * xs;
+      if (!direct) {
+        vol2col(g, col, ws.data());
+        col = ws.data();
+      }
+      T* yn = y + n * ys;
+      for (index_t grp = 0; grp < g.groups; ++grp) {
+        T* yg = yn + grp * cog * P;
+        if (bias)
+          for (index_t co = 0; co < cog; ++co) std::fill_n(yg + co * P, P, bias[grp * cog + co]);
+        gemm(false, false, cog, P, K, T(1), w + grp * cog * K, K, col + grp * K * P, P, bias ? T(1) : T(0), yg, P);
+      }
+    }
+  });
+}
+
+/// Gradients of conv_forward from dy [N, C_out, OD, OH, OW]: dx (overwritten) and dw
+/// (overwritten); either may be null. x is read only for dw.
+template <std::floating_point T>
+void conv_backward(const ConvGeometry& g, const T* x, const T* w, const T* dy, T* dx, T* dw) {
+  if (!dx && !dw) return;
+  const index_t P = g.out_plane(), K = g.group_k(), cog = g.out_channels / g.groups;
+  const index_t xs = g.in_channels * g.in_plane(), ys = g.out_channels * P, wsize = g.out_channels * K;
+  const bool direct = g.is_pointwise();
+  index_t chunks = detail::batch_chunks(g.batch);
+  // Every chunk but the first sums its weight gradient into a buffer of its own; keep
+  // that memory bounded (large-weight layers have small planes and thread well in GEMM).
+  if (dw && chunks > 1 && static_cast<double>(chunks - 1) * wsize * sizeof(T) > 256.0 * (1 << 20)) chunks = 1;
+  std::vector<Tensor<T>> partial(dw ? static_cast<std::size_t>(chunks) : 0);
+  detail::for_each_batch_chunk(g.batch, chunks, [&](index_t chunk, index_t n0, index_t n1) {
+    const index_t colsize = g.in_channels * g.kernel_volume() * P;
+    Tensor<T> col_ws = (!direct && dw) ? Tensor<T>::empty({colsize}) : Tensor<T>();
+    Tensor<T> dcol_ws = (!direct && dx) ? Tensor<T>::empty({colsize}) : Tensor<T>();
+    T* dwc = nullptr;
+    if (dw) {
+      if (chunk == 0) {
+        dwc = dw;
+      } else {
+        partial[chunk] = Tensor<T>::empty({wsize});
+        dwc = partial[chunk].data();
+      }
+    }
+    for (index_t n = n0; n < n1; ++n) {
+      const T* dyn = dy + n * ys;
+      if (dx) {
+        T* dcol = direct ? dx + n * xs : dcol_ws.data();
+        for (index_t grp = 0; grp < g.groups; ++grp)
+          gemm(true, false, K, P, cog, T(1), w + grp * cog * K, K, dyn + grp * cog * P, P, T(0), dcol + grp * K * P, P);
+        if (!direct) col2vol(g, dcol, dx + n * xs);
+      }
+      if (dw) {
+        const T* col = x + n * xs;
+        if (!direct) {
+          vol2col(g, col, col_ws.data());
+          col = col_ws.data();
+        }
+        const T beta = n == n0 ? T(0) : T(1);
+        for (index_t grp = 0; grp < g.groups; ++grp)
+          gemm(false, true, cog, K, P, T(1), dyn + grp * cog * P, P, col + grp * K * P, P, beta, dwc + grp * cog * K, K);
+      }
+    }
+    if (dwc && n0 == n1) std::fill_n(dwc, wsize, T(0));
+  });
+  for (index_t c = 1; c < static_cast<index_t>(partial.size()); ++c) {
+    const T* p = partial[c].data();
+    for (index_t i = 0; i < wsize; ++i) dw[i] += p[i];
+  }
+}
+
+/// db[c] = sum over samples and positions of dy [N, C, plane] (bias gradient).
+template <std::floating_point T>
+void channel_sum(index_t batch, index_t channels, index_t plane, const T* dy, T* db) {
+  parallel_for(0, channels, std::max<index_t>(1, 32768 / std::max<index_t>(batch * plane, 1)), [&](index_t c0, index_t c1) {
+    for (index_t c = c0; c < c1; ++c) {
+      T s = 0;
+      for (index_t n = 0; n < batch; ++n) {
+        const T* p = dy + (n * channels + c) * plane;
+        for (index_t i = 0; i < plane; ++i) s += p[i];
+      }
+      db[c] = s;
+    }
+  });
+}
+
+/// y[n, c, :] += bias[c] for y [N, C, plane].
+template <std::floating_point T>
+void add_channel_bias(index_t batch, index_t channels, index_t plane, const T* bias, T* y) {
+  parallel_for(0, batch * channels, std::max<index_t>(1, 32768 / std::max<index_t>(plane, 1)), [&](index_t r0, index_t r1) {
+    for (index_t r = r0; r < r1; ++r) {
+      const T b = bias[r % channels];
+      T* p = y + r * plane;
+      for (index_t i = 0; i < plane; ++i) p[i] += b;
+    }
+  });
+}
+
+}  // namespace fec::kernels
