@@ -18,7 +18,7 @@ void BM_Matmul_Fec(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(fec::matmul(a, b).value().data());
   set_flops(state, 2.0 * n * n * n);
 }
-BENCHMARK(BM_Matmul_Fec)->RangeMultiplier(2)->Range(64, 512)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_Matmul_Fec)->MeasureProcessCPUTime()->RangeMultiplier(2)->Range(64, 512)->Unit(benchmark::kMicrosecond);
 
 void BM_BatchedMatmul_Fec(benchmark::State& state) {
   const fec::index_t n = state.range(0), batch = 16;
@@ -28,7 +28,7 @@ void BM_BatchedMatmul_Fec(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(fec::matmul(a, b).value().data());
   set_flops(state, 2.0 * batch * n * n * n);
 }
-BENCHMARK(BM_BatchedMatmul_Fec)->Arg(32)->Arg(64)->Arg(128)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_BatchedMatmul_Fec)->MeasureProcessCPUTime()->Arg(32)->Arg(64)->Arg(128)->Unit(benchmark::kMicrosecond);
 
 #if defined(FEC_BENCH_HAVE_TORCH)
 void BM_Matmul_Torch(benchmark::State& state) {
@@ -39,7 +39,7 @@ void BM_Matmul_Torch(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(torch::matmul(a, b).data_ptr());
   set_flops(state, 2.0 * n * n * n);
 }
-BENCHMARK(BM_Matmul_Torch)->RangeMultiplier(2)->Range(64, 512)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_Matmul_Torch)->MeasureProcessCPUTime()->RangeMultiplier(2)->Range(64, 512)->Unit(benchmark::kMicrosecond);
 
 void BM_BatchedMatmul_Torch(benchmark::State& state) {
   const int64_t n = state.range(0), batch = 16;
@@ -49,7 +49,7 @@ void BM_BatchedMatmul_Torch(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(torch::matmul(a, b).data_ptr());
   set_flops(state, 2.0 * batch * n * n * n);
 }
-BENCHMARK(BM_BatchedMatmul_Torch)->Arg(32)->Arg(64)->Arg(128)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_BatchedMatmul_Torch)->MeasureProcessCPUTime()->Arg(32)->Arg(64)->Arg(128)->Unit(benchmark::kMicrosecond);
 #endif
 
 }  // namespace

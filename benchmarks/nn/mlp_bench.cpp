@@ -32,7 +32,7 @@ void BM_MlpForward_Fec(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(mlp.forward(x).value().data());
   state.counters["GFLOPS"] = benchmark::Counter(mlp_flops(false) * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
-BENCHMARK(BM_MlpForward_Fec)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_MlpForward_Fec)->MeasureProcessCPUTime()->Unit(benchmark::kMicrosecond);
 
 void BM_MlpTrainStep_Fec(benchmark::State& state) {
   fec::Generator g(0);
@@ -48,7 +48,7 @@ void BM_MlpTrainStep_Fec(benchmark::State& state) {
   }
   state.counters["GFLOPS"] = benchmark::Counter(mlp_flops(true) * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
-BENCHMARK(BM_MlpTrainStep_Fec)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_MlpTrainStep_Fec)->MeasureProcessCPUTime()->Unit(benchmark::kMicrosecond);
 
 #if defined(FEC_BENCH_HAVE_TORCH)
 torch::nn::Sequential torch_mlp() {
@@ -64,7 +64,7 @@ void BM_MlpForward_Torch(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(mlp->forward(x).data_ptr());
   state.counters["GFLOPS"] = benchmark::Counter(mlp_flops(false) * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
-BENCHMARK(BM_MlpForward_Torch)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_MlpForward_Torch)->MeasureProcessCPUTime()->Unit(benchmark::kMicrosecond);
 
 void BM_MlpTrainStep_Torch(benchmark::State& state) {
   torch::manual_seed(0);
@@ -77,7 +77,7 @@ void BM_MlpTrainStep_Torch(benchmark::State& state) {
   }
   state.counters["GFLOPS"] = benchmark::Counter(mlp_flops(true) * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
-BENCHMARK(BM_MlpTrainStep_Torch)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_MlpTrainStep_Torch)->MeasureProcessCPUTime()->Unit(benchmark::kMicrosecond);
 #endif
 
 }  // namespace

@@ -5,7 +5,8 @@
 // time per iteration (CPU time with one thread, wall time with more; the median when
 // --benchmark_repetitions is given). Ratio < 1
 // means fec is faster. The thread count for both libraries comes from FEC_BENCH_THREADS
-// (default 1).
+// (default 1). Benchmarks register with MeasureProcessCPUTime(), so CPU time counts every
+// thread of the process (a library's hidden worker threads included).
 #pragma once
 
 #include <benchmark/benchmark.h>
