@@ -30,6 +30,9 @@ inline std::string join_path(std::string_view parent, std::string_view key) {
   return out;
 }
 
+/// JSON text of a value; invalid UTF-8 in strings is replaced rather than thrown on.
+inline std::string safe_dump(const json& v) { return v.dump(-1, ' ', false, json::error_handler_t::replace); }
+
 /// A short, single-line rendering of a JSON value for error messages.
 inline std::string preview(const json& v) {
   std::string s = v.dump(-1, ' ', true, json::error_handler_t::replace);

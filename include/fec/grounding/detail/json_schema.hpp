@@ -87,10 +87,8 @@ inline void validate_schema(std::string_view call, const nlohmann::json& schema,
         validate_schema(call, *it, v[i], join_path(path, std::to_string(i)));
   }
   if (v.is_object()) {
-    if (auto r = schema.find("required"); r != schema.end())
-      for (const auto& k : *r)
-        FEC_CHECK(v.contains(k.get<std::string>()), ParseError, call, ": missing field '",
-                  join_path(path, k.get<std::string>()), "'");
+    // Fields that are present are checked before missing ones are reported: a wrong type is
+    // the more useful message.
     const auto props = schema.find("properties");
     const auto extra = schema.find("additionalProperties");
     for (const auto& [k, x] : v.items()) {
@@ -104,6 +102,10 @@ inline void validate_schema(std::string_view call, const nlohmann::json& schema,
           validate_schema(call, *extra, x, join_path(path, k));
       }
     }
+    if (auto r = schema.find("required"); r != schema.end())
+      for (const auto& k : *r)
+        FEC_CHECK(v.contains(k.get<std::string>()), ParseError, call, ": missing field '",
+                  join_path(path, k.get<std::string>()), "'");
   }
 }
 
