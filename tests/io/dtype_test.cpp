@@ -110,7 +110,8 @@ TEST(BFloat16Codec, KnownBitPatterns) {
 }
 
 // Every non-NaN bit pattern decodes to the float whose upper half it is (BF16) and
-// encodes back to itself (both formats); NaN patterns decode to a NaN (payload not kept).
+// encodes back to itself (both formats); NaN patterns decode to a quiet NaN with the same
+// sign and payload.
 TEST(HalfCodecs, ExhaustiveRoundTrip) {
   int nans16 = 0, nansb16 = 0;
   for (std::uint32_t b = 0; b < 65536; ++b) {
@@ -123,6 +124,13 @@ TEST(HalfCodecs, ExhaustiveRoundTrip) {
     EXPECT_EQ(std::isnan(g), g_nan_bits) << "bf16 " << b;
     nans16 += h_nan_bits;
     nansb16 += g_nan_bits;
+    if (h_nan_bits) {
+      EXPECT_EQ(std::bit_cast<std::uint32_t>(h),
+                ((b & 0x8000u) << 16) | 0x7FC00000u | ((b & 0x03FFu) << 13)) << "f16 " << b;
+    }
+    if (g_nan_bits) {
+      EXPECT_EQ(std::bit_cast<std::uint32_t>(g), (b << 16) | 0x00400000u) << "bf16 " << b;
+    }
     if (!h_nan_bits) {
       EXPECT_EQ(f16_from_float(h), bits) << "f16 " << b;
     }

@@ -61,13 +61,13 @@ TEST(SafetensorsBadInput, FileShorterThanLengthField) {
 
 TEST(SafetensorsBadInput, TruncatedInsideData) {
   auto bytes = raw_file(two_entries, 16);
-  bytes.resize(bytes.size() - 3);
+  bytes.erase(bytes.end() - 3, bytes.end());
   expect_rejected<IoError>(bytes, {"truncated", "'b'", "[8, 16]", "13 bytes"});
 }
 
 TEST(SafetensorsBadInput, TruncatedInsideHeader) {
   auto bytes = raw_file(two_entries, 16);
-  bytes.resize(8 + 20);
+  bytes.erase(bytes.begin() + 8 + 20, bytes.end());
   expect_rejected<IoError>(bytes, {"truncated", "header length " + std::to_string(two_entries.size()), "20 bytes"});
 }
 
@@ -133,6 +133,14 @@ TEST(SafetensorsBadInput, ShapeDoesNotMatchByteCount) {
   const std::string wraps_to_8 =  // 2^62 * 4 bytes = 2^64 = 0 mod 2^64; with [2]: 8 mod 2^64
       R"({"w":{"dtype":"F32","shape":[4611686018427387904,2],"data_offsets":[0,8]}})";
   expect_rejected<ParseError>(raw_file(wraps_to_8, 8), {"'w'", "overflows"});
+}
+
+TEST(SafetensorsBadInput, HugeDimensionsWithAZeroAreAnEmptyTensor) {
+  // As in the reference, the element count is checked first: 2^62 x 0 elements is 0 bytes.
+  const std::string h = R"({"w":{"dtype":"F32","shape":[4611686018427387904,0],"data_offsets":[0,0]}})";
+  const auto f = SafetensorsFile::from_bytes(raw_file(h, 0));
+  EXPECT_EQ(f.entry("w").numel(), 0);
+  EXPECT_TRUE(f.read_as<float>("w").empty());
 }
 
 TEST(SafetensorsBadInput, MalformedShapesAndOffsets) {

@@ -252,6 +252,8 @@ TEST(SafetensorsWriter, RejectsBadEntriesWithoutChangingState) {
   EXPECT_TRUE(w.metadata().empty());
   // A shape whose byte count overflows 64 bits.
   EXPECT_THROW(w.add("huge", Dtype::F64, {1ll << 40, 1ll << 40}, std::span<const std::byte>()), ShapeError);
+  EXPECT_THROW(w.add("huge", {1ll << 40, 1ll << 40}, std::vector<float>{}), ShapeError);
+  EXPECT_EQ(w.size(), 1u);
 }
 
 TEST(SafetensorsWriter, ViewBorrowsWithoutCopying) {

@@ -7,8 +7,8 @@
 // increasing-alignment order, which its writer uses to lay data out (larger first).
 // F16 is IEEE 754 binary16; BF16 is the upper half of an IEEE binary32. Encoding rounds to
 // nearest, ties to even, as PyTorch's `.half()` and `.bfloat16()` do; NaN stays NaN (a
-// quiet NaN with the input's sign), infinities and signed zeros are kept, subnormals are
-// produced and decoded exactly.
+// quiet NaN with the input's sign; decoding keeps the payload), infinities and signed
+// zeros are kept, subnormals are produced and decoded exactly.
 //
 // Conversion rule (convert_elements): into a floating destination a value rounds to
 // nearest even; into an integer or bool destination it must be exactly representable,
@@ -154,49 +154,59 @@ struct MiniFloat {
   static constexpr std::uint32_t sign_bit = 1u << (E + M);
   static constexpr std::uint32_t inf_bits = exp_mask << M;
 
-  // Exact for every value of the format (double has more range and precision).
+  static constexpr std::uint64_t d_sign = std::uint64_t{1} << 63;
+  static constexpr std::uint64_t d_inf = std::uint64_t{0x7FF} << 52;
+  static constexpr std::uint64_t d_mant = (std::uint64_t{1} << 52) - 1;
+  // 2^(emin - M), the subnormal quantum (a normal double for both formats).
+  static constexpr double subnormal_quantum =
+      std::bit_cast<double>(static_cast<std::uint64_t>(1023 + emin - M) << 52);
+
+  // Exact for every value of the format (double has more range and precision). A NaN
+  // keeps its sign and payload and is made quiet.
   static double decode(std::uint32_t bits) {
-    const bool negative = (bits & sign_bit) != 0;
+    const std::uint64_t sign = (bits & sign_bit) != 0 ? d_sign : 0;
     const std::uint32_t e = (bits >> M) & exp_mask;
-    const std::uint32_t m = bits & mant_mask;
-    double v;
+    const std::uint64_t m = bits & mant_mask;
     if (e == exp_mask) {
-      v = m != 0 ? std::numeric_limits<double>::quiet_NaN()
-                 : std::numeric_limits<double>::infinity();
-    } else if (e == 0) {
-      v = std::ldexp(static_cast<double>(m), emin - M);  // zero or subnormal
-    } else {
-      v = std::ldexp(static_cast<double>(m | (1u << M)), static_cast<int>(e) - bias - M);
+      const std::uint64_t nan = m != 0 ? (m << (52 - M)) | (std::uint64_t{1} << 51) : 0;
+      return std::bit_cast<double>(sign | d_inf | nan);
     }
-    return negative ? -v : v;
+    if (e == 0) {  // zero or subnormal: m * 2^(emin - M), an exact product
+      return std::bit_cast<double>(
+          sign | std::bit_cast<std::uint64_t>(static_cast<double>(m) * subnormal_quantum));
+    }
+    return std::bit_cast<double>(sign | (static_cast<std::uint64_t>(static_cast<int>(e) - bias + 1023) << 52) |
+                                 (m << (52 - M)));
   }
 
   // Round to nearest, ties to even, straight from double (no double rounding through
-  // float). Overflow gives infinity, as IEEE round-to-nearest does.
+  // float), on the integer bits of the double. Overflow gives infinity, as IEEE
+  // round-to-nearest does; NaN gives a quiet NaN with the input's sign.
   static std::uint32_t encode(double x) {
-    const std::uint32_t sign = std::signbit(x) ? sign_bit : 0u;
-    if (std::isnan(x)) return sign | inf_bits | (1u << (M - 1));  // quiet NaN
-    const double a = std::fabs(x);
-    if (a == 0.0) return sign;
-    if (std::isinf(a)) return sign | inf_bits;
-    int e2 = 0;
-    std::frexp(a, &e2);  // a = f * 2^e2, f in [0.5, 1)
-    int exp = e2 - 1;    // a in [2^exp, 2^(exp+1))
+    const std::uint64_t b = std::bit_cast<std::uint64_t>(x);
+    const std::uint32_t sign = (b & d_sign) != 0 ? sign_bit : 0u;
+    const std::uint64_t a = b & ~d_sign;
+    if (a > d_inf) return sign | inf_bits | (1u << (M - 1));
+    if (a == d_inf) return sign | inf_bits;
+    const int dexp = static_cast<int>(a >> 52);
+    if (dexp == 0) return sign;  // zero, or a double subnormal: far below any value here
+    const int exp = dexp - 1023;  // |x| in [2^exp, 2^(exp+1))
     if (exp > emax) return sign | inf_bits;
-    if (exp < emin) exp = emin;  // subnormal range: fixed quantum 2^(emin - M)
-    // Scaling by a power of two is exact; `scaled` < 2^(M+1).
-    const double scaled = std::ldexp(a, M - exp);
-    const double whole = std::floor(scaled);
-    const double frac = scaled - whole;
-    auto n = static_cast<std::uint32_t>(whole);
-    if (frac > 0.5 || (frac == 0.5 && (n & 1u) != 0)) ++n;
-    // For a normal value n in [2^M, 2^(M+1)] and the biased exponent is exp - emin + 1,
-    // so the bit pattern is ((exp - emin) << M) + n; the same sum gives the subnormal
-    // pattern (n < 2^M at exp == emin) and carries into the exponent when n reaches
+    const std::uint64_t sig = (a & d_mant) | (std::uint64_t{1} << 52);  // |x| = sig * 2^(exp-52)
+    const int e = exp < emin ? emin : exp;  // below emin: the fixed subnormal quantum
+    const int shift = 52 - M + (e - exp);   // keep the top bits that fit the quantum 2^(e-M)
+    if (shift > 53) return sign;            // under half the smallest subnormal
+    std::uint64_t n = sig >> shift;
+    const std::uint64_t rem = sig & ((std::uint64_t{1} << shift) - 1);
+    const std::uint64_t half = std::uint64_t{1} << (shift - 1);
+    if (rem > half || (rem == half && (n & 1u) != 0)) ++n;
+    // For a normal value n is in [2^M, 2^(M+1)] and the biased exponent is e - emin + 1,
+    // so the bit pattern is ((e - emin) << M) + n; the same sum gives the subnormal
+    // pattern (n < 2^M at e == emin) and carries into the exponent when n reaches
     // 2^(M+1) (or 2^M from the subnormal range).
-    const std::uint32_t bits = (static_cast<std::uint32_t>(exp - emin) << M) + n;
+    const std::uint64_t bits = (static_cast<std::uint64_t>(e - emin) << M) + n;
     if (bits >= inf_bits) return sign | inf_bits;
-    return sign | bits;
+    return sign | static_cast<std::uint32_t>(bits);
   }
 };
 

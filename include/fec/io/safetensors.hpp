@@ -66,11 +66,12 @@ struct SafetensorsEntry {
   std::uint64_t begin = 0;  ///< data_offsets[0], relative to the start of the data buffer
   std::uint64_t end = 0;    ///< data_offsets[1]
 
-  /// Element count (1 for a scalar, shape []).
+  /// Element count (1 for a scalar, shape []). A validated entry's count fits: it is at
+  /// most its byte size.
   std::int64_t numel() const {
-    std::int64_t n = 1;
-    for (std::int64_t s : shape) n *= s;
-    return n;
+    std::uint64_t n = 1;
+    for (std::int64_t s : shape) n *= static_cast<std::uint64_t>(s);
+    return static_cast<std::int64_t>(n);
   }
   std::uint64_t byte_size() const { return end - begin; }
 };
@@ -92,14 +93,21 @@ inline std::optional<std::uint64_t> checked_mul(std::uint64_t a, std::uint64_t b
   return a * b;
 }
 
-// Bytes for `shape` of `dtype`, or nullopt on overflow. Shape sizes must be >= 0.
-inline std::optional<std::uint64_t> byte_count(Dtype dtype, const std::vector<std::int64_t>& shape) {
-  std::optional<std::uint64_t> n = dtype_size(dtype);
+// Element count of `shape` (sizes >= 0), or nullopt on u64 overflow.
+inline std::optional<std::uint64_t> element_count(const std::vector<std::int64_t>& shape) {
+  std::optional<std::uint64_t> n = 1;
   for (std::int64_t s : shape) {
     n = checked_mul(*n, static_cast<std::uint64_t>(s));
     if (!n) return std::nullopt;
   }
   return n;
+}
+
+// Bytes for `shape` of `dtype`, or nullopt on overflow: the element count first, then
+// times the element size, both checked, as the reference's Metadata::validate does.
+inline std::optional<std::uint64_t> byte_count(Dtype dtype, const std::vector<std::int64_t>& shape) {
+  const auto n = element_count(shape);
+  return n ? checked_mul(*n, dtype_size(dtype)) : std::nullopt;
 }
 
 using fec::detail::concat_message;
@@ -568,15 +576,13 @@ class SafetensorsWriter {
 
   static void check_count(const std::string& name, const std::vector<std::int64_t>& shape,
                           std::size_t count, const char* call) {
-    std::int64_t n = 1;
-    for (std::int64_t s : shape) {
+    for (std::int64_t s : shape)
       FEC_CHECK(s >= 0, ValueError, "SafetensorsWriter::", call, "(): ", detail::quote_name(name),
                 ": negative size in shape ", detail::shape_text(shape));
-      n *= s;
-    }
-    FEC_CHECK(static_cast<std::uint64_t>(n) == count, ShapeError, "SafetensorsWriter::", call, "(): ",
-              detail::quote_name(name), ": shape ", detail::shape_text(shape), " has ", n,
-              " elements, got ", count, " values");
+    const auto n = detail::element_count(shape);
+    FEC_CHECK(n.has_value() && *n == count, ShapeError, "SafetensorsWriter::", call, "(): ",
+              detail::quote_name(name), ": shape ", detail::shape_text(shape), " has ",
+              n ? std::to_string(*n) : std::string("more than 2^64"), " elements, got ", count, " values");
   }
 
   Pending& insert(std::string name, Dtype dtype, std::vector<std::int64_t> shape, std::size_t nbytes,
