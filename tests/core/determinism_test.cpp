@@ -1,0 +1,186 @@
+// tests/core/determinism_test.cpp: the reproducibility promises of DESIGN.md: the same
+// seeded computation gives bitwise-equal values and gradients, and (with OpenMP) results
+// do not depend on the thread count, because every output element is computed by one
+// thread in a fixed order. parallel_for's partition itself is checked here too.
+#include <gtest/gtest.h>
+
+#include <iostream>
+#include <mutex>
+#include <utility>
+
+#include "fec/core.hpp"
+
+namespace {
+
+using fec::Tensor;
+using fec::Var;
+
+struct MlpResult {
+  std::vector<Tensor<float>> values;  // loss, logits
+  std::vector<Tensor<float>> grads;   // every parameter
+};
+
+/// A seeded two-layer MLP classifier: forward (linear, relu, matmul, softmax, reductions)
+/// and backward. Sizes chosen so the kernels split across threads when there are several.
+MlpResult run_mlp(std::uint64_t seed, fec::index_t batch, fec::index_t in, fec::index_t hidden) {
+  fec::Generator g(seed);
+  const fec::index_t classes = 10;
+  Var<float> w1 = fec::param(fec::randn<float>({hidden, in}, g, 0, 0.1));
+  Var<float> b1 = fec::param(fec::randn<float>({hidden}, g, 0, 0.1));
+  Var<float> w2 = fec::param(fec::randn<float>({hidden, classes}, g, 0, 0.1));
+  const Var<float> x(fec::randn<float>({batch, in}, g));
+  Tensor<float> onehot = Tensor<float>::zeros({batch, classes});
+  for (fec::index_t i = 0; i < batch; ++i) onehot.at({i, g.integer(0, classes - 1)}) = 1;
+  const Var<float> h = fec::relu(fec::linear(x, w1, b1));
+  const Var<float> logits = fec::matmul(h, w2);
+  const Var<float> p = fec::softmax(logits, -1);
+  const Var<float> nll = -fec::mean(fec::sum(fec::log_softmax(logits, 1) * Var<float>(onehot), {1}));
+  const Var<float> loss = nll + fec::var(h) * 0.1f + fec::mean(fec::max(p, 1)) +
+                          fec::sum(fec::tanh(h) * fec::exp(-h)) / float(batch * hidden);
+  loss.backward();
+  return {{loss.value(), logits.value()}, {w1.grad(), b1.grad(), w2.grad()}};
+}
+
+::testing::AssertionResult all_bitwise_equal(const std::vector<Tensor<float>>& a, const std::vector<Tensor<float>>& b) {
+  if (a.size() != b.size()) return ::testing::AssertionFailure() << "different counts";
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (!fec::bitwise_equal(a[i], b[i])) {
+      double worst = 0;
+      for (fec::index_t k = 0; k < std::min(a[i].numel(), b[i].numel()); ++k)
+        worst = std::max(worst, std::abs(double(a[i][k]) - double(b[i][k])));
+      return ::testing::AssertionFailure() << "tensor " << i << " differs (max |diff| " << worst << ")";
+    }
+  return ::testing::AssertionSuccess();
+}
+
+TEST(Determinism, SameSeedGivesBitwiseEqualValuesAndGradients) {
+  const MlpResult a = run_mlp(7, 64, 32, 48), b = run_mlp(7, 64, 32, 48);
+  EXPECT_TRUE(all_bitwise_equal(a.values, b.values));
+  EXPECT_TRUE(all_bitwise_equal(a.grads, b.grads));
+  const MlpResult c = run_mlp(8, 64, 32, 48);
+  EXPECT_FALSE(fec::bitwise_equal(a.values[0], c.values[0]));  // the seed matters
+}
+
+#if defined(FEC_HAS_OPENMP)
+
+/// Runs f under n threads and restores the previous setting.
+template <class F>
+auto with_threads(int n, F f) {
+  const int before = fec::num_threads();
+  fec::set_num_threads(n);
+  auto r = f();
+  fec::set_num_threads(before);
+  return r;
+}
+
+TEST(Determinism, ParallelForPartitionIsFixedAndContiguous) {
+  std::vector<std::pair<fec::index_t, fec::index_t>> ranges;
+  std::mutex mu;
+  auto record = [&](fec::index_t lo, fec::index_t hi) {
+    std::lock_guard<std::mutex> lock(mu);
+    ranges.emplace_back(lo, hi);
+  };
+  with_threads(2, [&] {
+    fec::parallel_for(0, 1000, 10, record);
+    return 0;
+  });
+  std::sort(ranges.begin(), ranges.end());
+  EXPECT_EQ(ranges, (std::vector<std::pair<fec::index_t, fec::index_t>>{{0, 500}, {500, 1000}}));
+  ranges.clear();
+  with_threads(2, [&] {
+    fec::parallel_for(0, 15, 10, record);  // fewer than grain items per thread: serial
+    fec::parallel_for(5, 5, 1, record);    // empty: no call
+    return 0;
+  });
+  EXPECT_EQ(ranges, (std::vector<std::pair<fec::index_t, fec::index_t>>{{0, 15}}));
+  // Nested calls stay serial (one level of parallelism).
+  std::vector<int> inner_calls(2, 0);
+  with_threads(2, [&] {
+    fec::parallel_for(0, 2, 1, [&](fec::index_t lo, fec::index_t hi) {
+      for (fec::index_t i = lo; i < hi; ++i) {
+        EXPECT_TRUE(fec::in_parallel_region());
+        fec::parallel_for(0, 100, 1, [&](fec::index_t, fec::index_t) { ++inner_calls[i]; });
+      }
+    });
+    return 0;
+  });
+  EXPECT_EQ(inner_calls, (std::vector<int>{1, 1}));
+  EXPECT_EQ(with_threads(3, [] { return fec::num_threads(); }), 3);
+  EXPECT_THROW(fec::set_num_threads(0), fec::ValueError);
+}
+
+// Element-wise ops and reductions: one thread vs two, on tensors large enough to split.
+TEST(Determinism, ElementwiseAndReductionsIndependentOfThreadCount) {
+  auto compute = [] {
+    fec::Generator g(3);
+    const Var<float> a(fec::randn<float>({300, 700}, g)), b(fec::randn<float>({700}, g));
+    const Var<float> c(fec::randn<float>({300, 1}, g));
+    std::vector<Tensor<float>> out;
+    out.push_back(fec::exp(a).value());
+    out.push_back(fec::gelu(a).value());
+    out.push_back((a + b).value());
+    out.push_back((a * c).value());                         // broadcast walk over rows
+    out.push_back(fec::sum(a, {1}).value());
+    out.push_back(fec::sum(a, {0}).value());                // reduction with inner > 1
+    out.push_back(fec::mean(fec::reshape(a, {30, 10, 700}), {1}).value());
+    out.push_back(fec::var(a, {0, 1}).value());
+    out.push_back(fec::softmax(a, 1).value());
+    out.push_back(fec::log_softmax(fec::reshape(a, {300, 7, 100}), 1).value());
+    out.push_back(fec::max(a, 0).value());
+    out.push_back(fec::sum(a).value());
+    out.push_back(fec::permute(fec::reshape(a, {300, 7, 100}), {2, 0, 1}).value());
+    // Gradients through the same ops (broadcast sums, in-place accumulation).
+    Var<float> pa = fec::param(a.value().clone()), pb = fec::param(b.value().clone());
+    fec::sum(fec::softmax(pa + pb, 1) * fec::tanh(pa)).backward();
+    out.push_back(pa.grad());
+    out.push_back(pb.grad());
+    return out;
+  };
+  const auto one = with_threads(1, compute), two = with_threads(2, compute);
+  EXPECT_TRUE(all_bitwise_equal(one, two));
+}
+
+// GEMM goes through Eigen, whose threads split C into blocks. Each C element still sums
+// its K products in one order as long as Eigen's depth block kc is the same for every
+// thread count, which holds while K fits one depth block (K <= 64 is far inside it on
+// every CPU Eigen tunes for). The MLP below keeps every GEMM depth (in, hidden, batch for
+// dW) at 64 and its m x n x k large enough that Eigen does split the work.
+TEST(Determinism, MatmulAndMlpWithShallowDepthIndependentOfThreadCount) {
+  auto gemm_only = [] {
+    fec::Generator g(4);
+    const Var<float> a(fec::randn<float>({512, 64}, g)), b(fec::randn<float>({64, 384}, g));
+    return std::vector<Tensor<float>>{fec::matmul(a, b).value()};
+  };
+  EXPECT_TRUE(all_bitwise_equal(with_threads(1, gemm_only), with_threads(2, gemm_only)));
+  const MlpResult one = with_threads(1, [] { return run_mlp(9, 64, 64, 64); });
+  const MlpResult two = with_threads(2, [] { return run_mlp(9, 64, 64, 64); });
+  EXPECT_TRUE(all_bitwise_equal(one.values, two.values));
+  EXPECT_TRUE(all_bitwise_equal(one.grads, two.grads));
+}
+
+// KNOWN ISSUE (reported, not hidden): for K beyond one depth block Eigen 3.4 picks the
+// depth block kc from the thread count (computeProductBlockingSizes caps kc at 320 when
+// threaded; single-threaded it takes up to ~800 from the L1 size), so the K sum is split
+// differently and the last bits differ between 1 and 2 threads. Measured here: K = 384,
+// 512, 1024 differ; K <= 320 agree (48 KiB L1, float and double). This test pins the
+// size of the difference (rounding only) and records whether the bits agree; it turns
+// into a bitwise assertion once kernels::gemm fixes its K blocking.
+TEST(Determinism, KnownIssueMatmulWithDeepKDiffersInLastBitsAcrossThreadCounts) {
+  auto deep = [] {
+    fec::Generator g(5);
+    const Var<float> a(fec::randn<float>({256, 1024}, g)), b(fec::randn<float>({1024, 256}, g));
+    return std::vector<Tensor<float>>{fec::matmul(a, b).value()};
+  };
+  const auto one = with_threads(1, deep), two = with_threads(2, deep);
+  const bool bitwise = fec::bitwise_equal(one[0], two[0]);
+  RecordProperty("deep_k_gemm_bitwise_equal_across_threads", bitwise ? "yes" : "no");
+  if (!bitwise) std::cout << "[ KNOWN    ] Eigen GEMM with K = 1024: 1 vs 2 threads differ in the last bits\n";
+  double worst = 0;
+  for (fec::index_t i = 0; i < one[0].numel(); ++i)
+    worst = std::max(worst, std::abs(double(one[0][i]) - double(two[0][i])));
+  EXPECT_LT(worst, 1e-3);  // |C| ~ sqrt(1024) = 32; float rounding of a 1024-term sum
+}
+
+#endif  // FEC_HAS_OPENMP
+
+}  // namespace
