@@ -5,3 +5,8 @@ foreach(dir IN LISTS fec_example_dirs)
     add_subdirectory(${dir})
   endif()
 endforeach()
+
+# The quick start (README): a future-conditioned policy trained end to end.
+find_package(CLI11 CONFIG REQUIRED)
+add_executable(fec_quickstart quickstart.cpp)
+target_link_libraries(fec_quickstart PRIVATE fec::fec CLI11::CLI11)
