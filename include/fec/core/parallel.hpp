@@ -2,13 +2,13 @@
 //
 // With OpenMP (FEC_HAS_OPENMP) loops split a range into contiguous chunks; each output
 // element is computed by exactly one thread in a fixed order, so results do not depend on
-// the thread count. Eigen's own GEMM threads follow the same setting.
+// the thread count. Eigen itself stays single-threaded: kernels::gemm parallelises matrix
+// products over fixed row blocks on these threads (see kernels/gemm.hpp).
 #pragma once
 
 #include <algorithm>
 #include <cstdint>
 
-#include <Eigen/Core>
 
 #include "fec/core/error.hpp"
 #include "fec/core/shape.hpp"
@@ -26,7 +26,7 @@ inline int& thread_count_setting() {
 }
 }  // namespace detail
 
-/// Threads fec's kernels (and Eigen's GEMM) may use.
+/// Threads fec's kernels (GEMM included) may use.
 inline int num_threads() {
 #if defined(FEC_HAS_OPENMP)
   const int n = detail::thread_count_setting();
@@ -36,11 +36,10 @@ inline int num_threads() {
 #endif
 }
 
-/// Sets the thread count for fec kernels and Eigen; n >= 1.
+/// Sets the thread count for fec kernels; n >= 1.
 inline void set_num_threads(int n) {
   FEC_CHECK(n >= 1, ValueError, "set_num_threads(): n must be >= 1, got ", n);
   detail::thread_count_setting() = n;
-  Eigen::setNbThreads(n);
 #if defined(FEC_HAS_OPENMP)
   omp_set_num_threads(n);
 #endif
