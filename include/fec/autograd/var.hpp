@@ -217,6 +217,7 @@ class Var {
   }
   /// Backward with an explicit output gradient of the output's shape.
   void backward(const Tensor<T>& grad_output) const {
+    FEC_CHECK(grad_output.defined(), ValueError, "Var::backward(): the output gradient is undefined");
     autograd::run_backward(*checked(), grad_output.clone());
   }
   /// Drops the accumulated gradient.
@@ -306,9 +307,9 @@ std::vector<Tensor<T>> grad(const Var<T>& output, const std::vector<Var<T>>& wrt
   detail::active_capture<T> = nullptr;
   std::vector<Tensor<T>> out;
   out.reserve(wrt.size());
-  for (const auto& v : wrt) {
-    Tensor<T>& g = capture.grads[v.node()];
-    out.push_back(g.defined() ? std::move(g) : Tensor<T>::zeros(v.shape()));
+  for (const auto& v : wrt) {  // a handle copy, not a move: a Var may appear twice in wrt
+    const Tensor<T>& g = capture.grads[v.node()];
+    out.push_back(g.defined() ? g : Tensor<T>::zeros(v.shape()));
   }
   return out;
 }
