@@ -187,6 +187,7 @@ class Tensor {
   /// Element-wise conversion to another floating type.
   template <std::floating_point U>
   Tensor<U> to() const {
+    if (!defined()) return {};
     Tensor<U> t = Tensor<U>::empty(shape_);
     std::transform(data(), data() + numel_, t.data(), [](T v) { return static_cast<U>(v); });
     return t;
