@@ -80,7 +80,8 @@ class Generator {
       const std::uint64_t threshold = (0 - n) % n;
       while (low < threshold) mul64(next(), n, high, low);
     }
-    return lo + static_cast<std::int64_t>(high);
+    // In unsigned arithmetic: lo + high may pass through values beyond INT64_MAX.
+    return static_cast<std::int64_t>(static_cast<std::uint64_t>(lo) + high);
   }
   /// A uniformly random permutation of 0..n-1 (Fisher-Yates).
   std::vector<index_t> permutation(index_t n) {
