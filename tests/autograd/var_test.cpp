@@ -153,6 +153,16 @@ TEST(Autograd, GradWithRespectToInputsLeavesParameterGradsAlone) {
   EXPECT_EQ(g4[0].to_vector(), (Vec{4, 8, 12, 16, 20, 24}));
 }
 
+// Regression: a Var listed twice in wrt got its gradient only the first time (the second
+// entry came back as zeros because the captured gradient had been moved out).
+TEST(Autograd, GradWithAVarListedTwice) {
+  Var<double> a = leaf({2}, {1, 2});
+  const auto g = fec::grad(fec::sum(a * a), {a, a});
+  ASSERT_EQ(g.size(), 2u);
+  EXPECT_EQ(g[0].to_vector(), (Vec{2, 4}));
+  EXPECT_EQ(g[1].to_vector(), (Vec{2, 4}));
+}
+
 TEST(Autograd, GradErrors) {
   using fec::testing::throws_with;
   Var<double> x = leaf({2}, {1, 2});
@@ -185,6 +195,8 @@ TEST(Autograd, BackwardShapeErrors) {
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { y.backward(); }, {"backward()", "[2, 3]", "explicit gradient"}));
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { y.backward(Tensor<double>::ones({3, 2})); },
                                            {"backward()", "[3, 2]", "[2, 3]"}));
+  // Regression: an undefined output gradient used to run nothing, silently.
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { y.backward(Tensor<double>()); }, {"backward()", "undefined"}));
   EXPECT_FALSE(x.grad().defined());  // nothing ran
   y.backward(Tensor<double>::ones({2, 3}));
   EXPECT_EQ(x.grad().to_vector(), (Vec{2, 2, 2, 2, 2, 2}));

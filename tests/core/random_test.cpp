@@ -89,6 +89,19 @@ TEST(Generator, IntegerBoundsAndUniformity) {
   }
   const auto big = g.integer(std::numeric_limits<std::int64_t>::min(), std::numeric_limits<std::int64_t>::max());
   (void)big;  // the full range is accepted
+  // Ranges wider than INT64_MAX (lo + offset used to overflow a signed integer, UB; the
+  // sanitizer build flags it) stay in bounds and reach both halves.
+  {
+    const std::int64_t lo = std::numeric_limits<std::int64_t>::min() + 3, hi = std::numeric_limits<std::int64_t>::max() - 5;
+    int negative = 0;
+    for (int i = 0; i < 2000; ++i) {
+      const auto v = g.integer(lo, hi);
+      ASSERT_GE(v, lo);
+      ASSERT_LE(v, hi);
+      negative += v < 0;
+    }
+    EXPECT_NEAR(negative, 1000, 150);
+  }
   EXPECT_TRUE(fec::testing::throws_with<fec::ValueError>([&] { g.integer(3, 2); }, {"integer()", "[3, 2]"}));
   // Chi-square over 10 bins of integer(0, 9) with 100000 draws: 9 degrees of freedom; the
   // 99.9% quantile is 27.9, so a fixed seed landing above 40 means a biased generator.

@@ -139,6 +139,8 @@ TEST(Tensor, CopyFillConvertCompare) {
   EXPECT_FALSE(fec::bitwise_equal(Tensor<float>::scalar(0.f), Tensor<float>::scalar(-0.f)));
   const float nan = std::nanf("");
   EXPECT_TRUE(fec::bitwise_equal(Tensor<float>::scalar(nan), Tensor<float>::scalar(nan)));
+  // Regression: converting an undefined tensor gave a defined scalar of garbage.
+  EXPECT_FALSE(Tensor<float>().to<double>().defined());
   a.zero_();
   EXPECT_EQ(a.to_vector(), Vec(4, 0.f));
   std::ostringstream os;
