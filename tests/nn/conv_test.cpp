@@ -229,6 +229,23 @@ TEST(Conv3d, MatchesDirectLoopsOnRandomGeometries) {
   EXPECT_GT(tested, 30);
 }
 
+// A plane whose column buffer exceeds the forward's cache block is lowered in several
+// blocks of output rows; the result must not depend on that.
+TEST(Conv2d, LargePlaneLoweredInBlocksMatchesDirectLoops) {
+  Generator gen(6);
+  const Tensor<double> x = fec::randn<double>({2, 16, 61, 64}, gen);
+  const Tensor<double> w = fec::randn<double>({3, 16, 3, 3}, gen), b = fec::randn<double>({3}, gen);
+  const Var<double> wv(w), bv(b);
+  for (index_t stride : {1, 2}) {
+    const auto g = fec::ops::detail::conv_geometry<2>(x.shape(), w.shape(), {.stride = stride, .padding = 1}, "test");
+    ASSERT_LT(fec::kernels::rows_per_block<double>(g), fec::kernels::output_rows(g)) << "not blocked";
+    const Var<double> y = fec::conv2d(Var<double>(x), wv, bv, {.stride = stride, .padding = 1});
+    const Tensor<double> ref = reference_conv3d(x.reshape({2, 16, 1, 61, 64}), w.reshape({3, 16, 1, 3, 3}), &b,
+                                                {1, stride, stride}, {0, 1, 1}, {1, 1, 1}, 1);
+    EXPECT_TRUE(fec::testing::allclose(y.value(), ref.reshape(y.shape()), 1e-12)) << "stride " << stride;
+  }
+}
+
 // ---- gradient checks in double -------------------------------------------------------
 
 TEST(ConvGradcheck, Conv1dFunctional) {

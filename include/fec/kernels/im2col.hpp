@@ -8,7 +8,9 @@
 //   out = floor((in + 2 p - d (k - 1) - 1) / s) + 1.
 // The column buffer of one sample is [C_in * kd * kh * kw, OD * OH * OW], row-major, rows
 // ordered (channel, kd, kh, kw) like the flattened weight [C_out, C_in/groups, kd, kh, kw],
-// so a group's rows are contiguous and the convolution is W_g (C_out/g x K) * col_g.
+// so a group's rows are contiguous and the convolution is W_g (C_out/g x K) * col_g. The
+// transforms take a range of output rows (od, oh) so that a large plane is lowered in
+// blocks whose column buffer stays in cache while the GEMM reads it.
 #pragma once
 
 #include <algorithm>
@@ -63,41 +65,45 @@ inline std::pair<index_t, index_t> valid_range(index_t out, index_t n, index_t s
   return {std::min(lo, hi), hi};
 }
 
-/// Calls row_fn(at, src_row, off, lo, hi) for each (od, oh) output row of kernel tap
-/// (kd, kh, kw): `at` is the row's offset in the output plane, src_row the input row
-/// (id, ih) or null when that row is padding, and src_row[ow*sw + off] the tap's input for
-/// output ow, inside the row for ow in [lo, hi).
+/// Calls row_fn(at, src_row, off, lo, hi) for the output rows r = od * OH + oh in [r0, r1)
+/// of kernel tap (kd, kh, kw): `at` = (r - r0) * OW is the row's offset in the column
+/// block, src_row the input row (id, ih) or null when that row is padding, and
+/// src_row[ow*sw + off] the tap's input for output ow, inside the row for ow in [lo, hi).
 template <class T, class RowFn>
-void for_each_tap_row(const ConvGeometry& g, index_t kd, index_t kh, index_t kw, T* plane, RowFn&& row_fn) {
+void for_each_tap_row(const ConvGeometry& g, index_t kd, index_t kh, index_t kw, index_t r0, index_t r1, T* plane,
+                      RowFn&& row_fn) {
   const index_t D = g.in[0], H = g.in[1], W = g.in[2];
-  const index_t OD = g.out[0], OH = g.out[1], OW = g.out[2];
+  const index_t OH = g.out[1], OW = g.out[2];
   const index_t off_w = kw * g.dilation[2] - g.padding[2];
   const auto [lo, hi] = valid_range(OW, W, g.stride[2], off_w);
-  index_t r = 0;
-  for (index_t od = 0; od < OD; ++od) {
+  for (index_t r = r0; r < r1; ++r) {
+    const index_t od = r / OH, oh = r % OH;
     const index_t id = od * g.stride[0] - g.padding[0] + kd * g.dilation[0];
-    for (index_t oh = 0; oh < OH; ++oh, ++r) {
-      const index_t ih = oh * g.stride[1] - g.padding[1] + kh * g.dilation[1];
-      const bool inside = id >= 0 && id < D && ih >= 0 && ih < H;
-      row_fn(r * OW, inside ? plane + (id * H + ih) * W : nullptr, off_w, lo, hi);
-    }
+    const index_t ih = oh * g.stride[1] - g.padding[1] + kh * g.dilation[1];
+    const bool inside = id >= 0 && id < D && ih >= 0 && ih < H;
+    row_fn((r - r0) * OW, inside ? plane + (id * H + ih) * W : nullptr, off_w, lo, hi);
   }
 }
 
 }  // namespace detail
 
-/// col [C_in * kvol, P] <- one sample x [C_in, D, H, W] (zero where the kernel reads padding).
-/// Parallel over rows unless called from a parallel region.
+/// Output rows (od, oh) of one sample: the column buffer covers rows [r0, r1) of them, i.e.
+/// (r1 - r0) * OW output positions, so large planes can be lowered in cache-sized blocks.
+inline index_t output_rows(const ConvGeometry& g) { return g.out[0] * g.out[1]; }
+
+/// col [C_in * kvol, (r1 - r0) * OW] <- one sample x [C_in, D, H, W] for output rows
+/// [r0, r1) (zero where the kernel reads padding). Parallel over column rows unless called
+/// from a parallel region.
 template <class T>
-void vol2col(const ConvGeometry& g, const T* x, T* col) {
-  const index_t kvol = g.kernel_volume(), P = g.out_plane(), plane = g.in_plane();
+void vol2col(const ConvGeometry& g, const T* x, T* col, index_t r0, index_t r1) {
+  const index_t kvol = g.kernel_volume(), P = (r1 - r0) * g.out[2], plane = g.in_plane();
   const index_t KH = g.kernel[1], KW = g.kernel[2], OW = g.out[2], sw = g.stride[2];
   const index_t rows = g.in_channels * kvol;
-  parallel_for(0, rows, std::max<index_t>(1, 32768 / std::max<index_t>(P, 1)), [&](index_t r0, index_t r1) {
-    for (index_t r = r0; r < r1; ++r) {
-      const index_t c = r / kvol, k = r % kvol;
-      T* dst = col + r * P;
-      detail::for_each_tap_row(g, k / (KH * KW), (k / KW) % KH, k % KW, x + c * plane,
+  parallel_for(0, rows, std::max<index_t>(1, 32768 / std::max<index_t>(P, 1)), [&](index_t q0, index_t q1) {
+    for (index_t q = q0; q < q1; ++q) {
+      const index_t c = q / kvol, k = q % kvol;
+      T* dst = col + q * P;
+      detail::for_each_tap_row(g, k / (KH * KW), (k / KW) % KH, k % KW, r0, r1, x + c * plane,
                                [&](index_t at, const T* src, index_t off, index_t lo, index_t hi) {
                                  T* row = dst + at;
                                  if (!src) {
@@ -116,21 +122,20 @@ void vol2col(const ConvGeometry& g, const T* x, T* col) {
   });
 }
 
-/// x [C_in, D, H, W] = the adjoint of vol2col applied to col (sums every tap's column
-/// entries back onto the input elements they were read from; padding entries drop).
-/// x is overwritten. Parallel over channels (each channel's plane has one writer).
+/// x [C_in, D, H, W] += the adjoint of vol2col(rows [r0, r1)) applied to col (sums every
+/// tap's column entries back onto the input elements they were read from; padding entries
+/// drop). Parallel over channels (each channel's plane has one writer).
 template <class T>
-void col2vol(const ConvGeometry& g, const T* col, T* x) {
-  const index_t kvol = g.kernel_volume(), P = g.out_plane(), plane = g.in_plane();
+void col2vol_add(const ConvGeometry& g, const T* col, T* x, index_t r0, index_t r1) {
+  const index_t kvol = g.kernel_volume(), P = (r1 - r0) * g.out[2], plane = g.in_plane();
   const index_t KH = g.kernel[1], KW = g.kernel[2], sw = g.stride[2];
   parallel_for(0, g.in_channels, std::max<index_t>(1, 32768 / std::max<index_t>(kvol * P, 1)),
                [&](index_t c0, index_t c1) {
                  for (index_t c = c0; c < c1; ++c) {
                    T* xc = x + c * plane;
-                   std::fill_n(xc, plane, T(0));
                    for (index_t k = 0; k < kvol; ++k) {
                      const T* srcrow = col + (c * kvol + k) * P;
-                     detail::for_each_tap_row(g, k / (KH * KW), (k / KW) % KH, k % KW, xc,
+                     detail::for_each_tap_row(g, k / (KH * KW), (k / KW) % KH, k % KW, r0, r1, xc,
                                               [&](index_t at, T* dst, index_t off, index_t lo, index_t hi) {
                                                 if (!dst) return;
                                                 const T* s = srcrow + at;

@@ -219,11 +219,37 @@ inline index_t adaptive_end(index_t i, index_t bins, index_t len) { return ((i +
 
 namespace detail {
 
+/// Bin ranges per dimension, computed once per call (not per plane).
+struct AdaptiveBins {
+  std::array<std::vector<index_t>, 3> lo, hi;
+  explicit AdaptiveBins(const PoolGeometry& g) {
+    for (int d = 0; d < 3; ++d)
+      for (index_t o = 0; o < g.out[d]; ++o) {
+        lo[d].push_back(adaptive_start(o, g.out[d], g.in[d]));
+        hi[d].push_back(adaptive_end(o, g.out[d], g.in[d]));
+      }
+  }
+};
+
 /// Calls f(o, lo, hi) for every adaptive bin of g (g.out are the bin counts).
 template <class F>
-void for_each_adaptive_bin(const PoolGeometry& g, F&& f) {
-  for_each_window(g, [&](int d, index_t o) { return adaptive_start(o, g.out[d], g.in[d]); },
-                  [&](int d, index_t o) { return adaptive_end(o, g.out[d], g.in[d]); }, f);
+void for_each_adaptive_bin(const PoolGeometry& g, const AdaptiveBins& bins, F&& f) {
+  index_t o = 0;
+  for (index_t a = 0; a < g.out[0]; ++a)
+    for (index_t b = 0; b < g.out[1]; ++b)
+      for (index_t c = 0; c < g.out[2]; ++c, ++o) {
+        const std::array<index_t, 3> lo{bins.lo[0][a], bins.lo[1][b], bins.lo[2][c]};
+        const std::array<index_t, 3> hi{bins.hi[0][a], bins.hi[1][b], bins.hi[2][c]};
+        f(o, lo, hi);
+      }
+}
+
+/// v / kd / kh / kw, divided in torch's order (a division by 1 is exact and skipped).
+template <class T>
+T divide_by_extent(T v, const std::array<index_t, 3>& lo, const std::array<index_t, 3>& hi) {
+  for (int d = 0; d < 3; ++d)
+    if (hi[d] - lo[d] != 1) v /= static_cast<T>(hi[d] - lo[d]);
+  return v;
 }
 
 }  // namespace detail
@@ -232,18 +258,19 @@ void for_each_adaptive_bin(const PoolGeometry& g, F&& f) {
 template <class T>
 void adaptive_avg_pool_forward(const PoolGeometry& g, const T* x, T* y) {
   const index_t ip = g.in_plane(), op = g.out_plane();
+  const detail::AdaptiveBins bins(g);
   parallel_for(0, g.planes, detail::pool_grain(ip + op), [&](index_t p0, index_t p1) {
     for (index_t p = p0; p < p1; ++p) {
       const T* xp = x + p * ip;
       T* yp = y + p * op;
-      detail::for_each_adaptive_bin(g, [&](index_t o, const auto& lo, const auto& hi) {
+      detail::for_each_adaptive_bin(g, bins, [&](index_t o, const auto& lo, const auto& hi) {
         T s = 0;
         for (index_t a = lo[0]; a < hi[0]; ++a)
           for (index_t b = lo[1]; b < hi[1]; ++b) {
             const T* row = xp + (a * g.in[1] + b) * g.in[2];
             for (index_t c = lo[2]; c < hi[2]; ++c) s += row[c];
           }
-        yp[o] = s / static_cast<T>(hi[0] - lo[0]) / static_cast<T>(hi[1] - lo[1]) / static_cast<T>(hi[2] - lo[2]);
+        yp[o] = detail::divide_by_extent(s, lo, hi);
       });
     }
   });
@@ -253,14 +280,14 @@ void adaptive_avg_pool_forward(const PoolGeometry& g, const T* x, T* y) {
 template <class T>
 void adaptive_avg_pool_backward(const PoolGeometry& g, const T* dy, T* dx) {
   const index_t ip = g.in_plane(), op = g.out_plane();
+  const detail::AdaptiveBins bins(g);
   parallel_for(0, g.planes, detail::pool_grain(ip + op), [&](index_t p0, index_t p1) {
     for (index_t p = p0; p < p1; ++p) {
       T* dxp = dx + p * ip;
       std::fill_n(dxp, ip, T(0));
       const T* dyp = dy + p * op;
-      detail::for_each_adaptive_bin(g, [&](index_t o, const auto& lo, const auto& hi) {
-        const T v = dyp[o] / static_cast<T>(hi[0] - lo[0]) / static_cast<T>(hi[1] - lo[1]) /
-                    static_cast<T>(hi[2] - lo[2]);
+      detail::for_each_adaptive_bin(g, bins, [&](index_t o, const auto& lo, const auto& hi) {
+        const T v = detail::divide_by_extent(dyp[o], lo, hi);
         for (index_t a = lo[0]; a < hi[0]; ++a)
           for (index_t b = lo[1]; b < hi[1]; ++b) {
             T* row = dxp + (a * g.in[1] + b) * g.in[2];

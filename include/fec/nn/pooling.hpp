@@ -4,10 +4,26 @@
 // 1-D one is FEC's temporal binning of T frame embeddings into B bins, paper Sec. III-B).
 #pragma once
 
+#include <algorithm>
+
 #include "fec/nn/module.hpp"
 #include "fec/ops/pooling.hpp"
 
 namespace fec::nn {
+
+/// torch.nn.MaxPool2d: `nn::MaxPool2d<float> pool({.kernel = 3, .stride = 2, .padding = 1});`
+namespace detail {
+
+/// Validates pooling options when a module is built (shapes come at forward): the window
+/// geometry on a plane just large enough for the dilated kernel.
+inline void check_pool_options(const char* name, const ExpandingArray<2>& kernel, const ExpandingArray<2>& stride,
+                               const ExpandingArray<2>& padding, const ExpandingArray<2>& dilation, bool ceil_mode) {
+  const index_t h = (kernel.is_set() ? kernel[0] : 1) * std::max<index_t>(dilation[0], 1);
+  const index_t w = (kernel.is_set() ? kernel[1] : 1) * std::max<index_t>(dilation[1], 1);
+  ops::detail::pool_geometry<2>({1, 1, h, w}, kernel, stride, padding, dilation, ceil_mode, name);
+}
+
+}  // namespace detail
 
 /// torch.nn.MaxPool2d: `nn::MaxPool2d<float> pool({.kernel = 3, .stride = 2, .padding = 1});`
 template <std::floating_point T = float>
@@ -16,7 +32,9 @@ class MaxPool2d : public Module {
   using Options = MaxPool2dParams;
 
   MaxPool2d() = default;
-  explicit MaxPool2d(const Options& opt) : options_(opt) { check(); }
+  explicit MaxPool2d(const Options& opt) : options_(opt) {
+    detail::check_pool_options("MaxPool2d", opt.kernel, opt.stride, opt.padding, opt.dilation, opt.ceil_mode);
+  }
 
   /// x (N,C,H,W) -> (N,C,H',W')
   Var<T> forward(const Var<T>& x) const { return ops::detail::max_pool2d_op(x, options_, "MaxPool2d::forward()"); }
@@ -25,13 +43,6 @@ class MaxPool2d : public Module {
   const Options& options() const { return options_; }
 
  private:
-  void check() const {
-    // Validates the options on a 1x1 plane large enough for any kernel; shapes come at forward.
-    const index_t h = (options_.kernel.is_set() ? options_.kernel[0] : 1) * options_.dilation[0];
-    const index_t w = (options_.kernel.is_set() ? options_.kernel[1] : 1) * options_.dilation[1];
-    ops::detail::pool_geometry<2>({1, 1, h, w}, options_.kernel, options_.stride, options_.padding, options_.dilation,
-                                  options_.ceil_mode, "MaxPool2d");
-  }
   Options options_;
 };
 
@@ -43,9 +54,7 @@ class AvgPool2d : public Module {
 
   AvgPool2d() = default;
   explicit AvgPool2d(const Options& opt) : options_(opt) {
-    const index_t h = opt.kernel.is_set() ? opt.kernel[0] : 1, w = opt.kernel.is_set() ? opt.kernel[1] : 1;
-    ops::detail::pool_geometry<2>({1, 1, h, w}, opt.kernel, opt.stride, opt.padding, ExpandingArray<2>(1), opt.ceil_mode,
-                                  "AvgPool2d");
+    detail::check_pool_options("AvgPool2d", opt.kernel, opt.stride, opt.padding, ExpandingArray<2>(1), opt.ceil_mode);
     FEC_CHECK(!opt.divisor_override || *opt.divisor_override != 0, ValueError,
               "AvgPool2d: divisor_override must be non-zero");
   }
