@@ -89,13 +89,12 @@ class LrScheduler {
         base[g] = b->second.data()[0];
       }
     }
-    if (dict.size() != base.size() + 1)
-      for (const auto& [key, value] : dict) {
-        bool known = key == "last_step";
-        for (std::size_t g = 0; g < base.size() && !known; ++g) known = key == "base_lr." + std::to_string(g);
-        if (!known) problems += "\n  " + key + ": unexpected entry (the scheduler has " +
-                                std::to_string(base.size()) + " group(s))";
-      }
+    for (const auto& [key, value] : dict) {
+      bool known = key == "last_step";
+      for (std::size_t g = 0; g < base.size() && !known; ++g) known = key == "base_lr." + std::to_string(g);
+      if (!known)
+        problems += "\n  " + key + ": unexpected entry (the scheduler has " + std::to_string(base.size()) + " group(s))";
+    }
     FEC_CHECK(problems.empty(), ValueError, name(), "::load_state_dict(): the state does not fit this scheduler:",
               problems);
     t_ = static_cast<index_t>(it->second.data()[0]);

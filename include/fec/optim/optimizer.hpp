@@ -216,13 +216,13 @@ class Optimizer {
           problems.push_back(key + ": the optimizer has " + std::to_string(flat.size()) + " parameter(s)");
           continue;
         }
+        if (entries[index].empty()) entries[index].resize(step_slot + 1, nullptr);  // parameter i has state
         std::size_t slot = 0;
         while (slot < slot_names_.size() && slot_names_[slot] != rest) ++slot;
         if (slot == step_slot && !(counts_steps_ && rest == "step")) {
           problems.push_back(key + ": unexpected entry (" + name_ + " keeps " + describe_slots() + ")");
           continue;
         }
-        if (entries[index].empty()) entries[index].resize(step_slot + 1, nullptr);
         entries[index][slot] = &value;
         const Shape& want = flat[index]->value().shape();
         if (slot == step_slot) {
