@@ -38,17 +38,27 @@ TEST(KitchenRobot, WorkspaceClampsAndSolidsAreInvalid) {
   EXPECT_NEAR(s.ee.position.z(), -0.01, 1e-12);
 }
 
-TEST(KitchenRobot, ArmReachesTheToolCentrePoint) {
-  const ArmGeometry g;
-  for (const auto& t : kTasks)
-    for (std::uint64_t seed = 0; seed < 5; ++seed) {
-      const SceneState s = sample_initial_state(t.id, seed);
-      const ArmPose p = solve_arm(s.scene, s.ee, g);
-      EXPECT_NEAR((p.elbow - p.shoulder).norm(), g.upper, 1e-9);
-      EXPECT_NEAR((p.wrist - p.elbow).norm(), g.fore, 1e-9);  // reachable: the chain closes
-      EXPECT_NEAR((p.tcp - p.wrist).norm(), g.hand, 1e-9);
-      EXPECT_GT(p.elbow.z(), p.shoulder.z());  // elbow up
-    }
+TEST(KitchenRobot, ArmReachesEveryPointOfTheWorkspace) {
+  for (SceneKind scene : {SceneKind::calvin, SceneKind::robocasa}) {
+    const ArmGeometry g = arm_geometry(scene);
+    const Aabb ws = layout::workspace(scene);
+    for (int corner = 0; corner < 8; ++corner)
+      for (const Vec3& rpy : {Vec3(0, 0, 0), Vec3(kMaxTilt, kMaxTilt, 0), Vec3(-kMaxTilt, -kMaxTilt, 1.0),
+                              Vec3(kMaxTilt, -kMaxTilt, -1.0)}) {
+        EndEffector ee;
+        ee.position = Vec3(corner & 1 ? ws.hi.x() : ws.lo.x(), corner & 2 ? ws.hi.y() : ws.lo.y(),
+                           corner & 4 ? ws.hi.z() : ws.lo.z());
+        ee.orientation = rpy;
+        const ArmPose p = solve_arm(scene, ee);
+        EXPECT_NEAR((p.elbow - p.shoulder).norm(), g.upper, 1e-9);
+        EXPECT_NEAR((p.wrist - p.elbow).norm(), g.fore, 1e-9) << scene_name(scene) << " corner " << corner;
+        EXPECT_NEAR((p.tcp - p.wrist).norm(), g.hand, 1e-9);
+        // Elbow up: the elbow lies above the shoulder-wrist line, in the arm's vertical plane.
+        const Vec3 v = p.wrist - p.shoulder, e = p.elbow - p.shoulder;
+        const Vec3 horizontal = Vec3(v.x(), v.y(), 0.0).normalized();
+        EXPECT_GT(v.dot(horizontal) * e.z() - v.z() * e.dot(horizontal), 0.0);
+      }
+  }
 }
 
 TEST(KitchenContact, GraspedDrawerFollowsWithDampingWithinLimits) {

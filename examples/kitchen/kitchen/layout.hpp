@@ -183,7 +183,7 @@ inline Aabb workspace(SceneKind s) {
 
 /// Where the arm stands (top of its pedestal).
 inline Vec3 robot_base(SceneKind s) {
-  return s == SceneKind::calvin ? Vec3(-0.10, -0.42, 0.0) : Vec3(0.25, -0.50, -0.30);
+  return s == SceneKind::calvin ? Vec3(-0.10, -0.40, 0.0) : Vec3(0.25, -0.50, -0.30);
 }
 
 }  // namespace layout

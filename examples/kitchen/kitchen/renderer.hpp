@@ -40,8 +40,8 @@ struct Camera {
 /// The fixed camera that sees the whole scene (CALVIN's static camera is 200x200).
 inline Camera static_camera(SceneKind scene, int width = 64, int height = 64) {
   if (scene == SceneKind::calvin)
-    return {Vec3(0.75, -1.00, 0.95), Vec3(0.02, 0.18, 0.0), Vec3::UnitZ(), 42.0, width, height};
-  return {Vec3(-0.75, -0.70, 0.45), Vec3(0.02, 0.10, -0.20), Vec3::UnitZ(), 50.0, width, height};
+    return {Vec3(0.85, -1.15, 1.05), Vec3(0.0, 0.12, 0.02), Vec3::UnitZ(), 44.0, width, height};
+  return {Vec3(-0.90, -0.95, 0.60), Vec3(0.04, 0.06, -0.16), Vec3::UnitZ(), 42.0, width, height};
 }
 
 /// The camera in the gripper, looking along the approach axis (CALVIN's is 84x84).

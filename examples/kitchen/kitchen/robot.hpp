@@ -28,10 +28,18 @@ inline constexpr double kMaxYaw = std::numbers::pi / 2.0;
 /// Link lengths of the arm (metres).
 struct ArmGeometry {
   double shoulder_height = 0.30;  ///< base to shoulder
-  double upper = 0.48;            ///< shoulder to elbow
-  double fore = 0.48;             ///< elbow to wrist
+  double upper = 0.56;            ///< shoulder to elbow
+  double fore = 0.56;             ///< elbow to wrist
   double hand = 0.13;             ///< wrist to tool centre point
 };
+
+/// The arm of each scene: long enough that every point of the workspace, at every allowed
+/// tilt, is within reach (tests check the corners).
+inline ArmGeometry arm_geometry(SceneKind scene) {
+  ArmGeometry g;
+  if (scene == SceneKind::robocasa) g.upper = g.fore = 0.60;
+  return g;
+}
 
 /// Joint positions of the arm for a given end effector, for the renderer and the gripper camera.
 struct ArmPose {
@@ -51,7 +59,8 @@ inline Eigen::Matrix3d tool_rotation(const Vec3& rpy) {
 
 /// Analytic IK: base yaw towards the wrist, then the two-link shoulder-elbow triangle in that
 /// vertical plane (elbow up). An out-of-reach wrist is put at the nearest reachable distance.
-inline ArmPose solve_arm(SceneKind scene, const EndEffector& ee, const ArmGeometry& g = {}) {
+inline ArmPose solve_arm(SceneKind scene, const EndEffector& ee) {
+  const ArmGeometry g = arm_geometry(scene);
   ArmPose p;
   p.base = layout::robot_base(scene);
   p.shoulder = p.base + Vec3(0, 0, g.shoulder_height);
