@@ -75,8 +75,8 @@ TEST(Rollout, StaysWithinLimitsForEveryTaskAndEasing) {
           EXPECT_LE(q, hi);
         }
         EXPECT_EQ(r.joint.front(), spec.transition.from) << task;
-        if (spec.transition.profile == Profile::reach) EXPECT_NEAR(r.joint.back(), spec.transition.to, 1e-12) << task;
-        else EXPECT_NEAR(r.joint.back(), spec.transition.from, 1e-12) << task;
+        const double end = spec.transition.profile == Profile::reach ? spec.transition.to : spec.transition.from;
+        EXPECT_NEAR(r.joint.back(), end, 1e-12) << task;
       }
 }
 
@@ -122,6 +122,15 @@ TEST(Rollout, BlockTravelsIntoTheDrawer) {
   EXPECT_EQ(r.frames.front().blocks.at("blue").position, spec.transition.from_position);
   for (int i = 0; i < 3; ++i) EXPECT_NEAR(r.frames.back().blocks.at("blue").position[i], spec.transition.to_position[i], 1e-12);
   for (std::size_t k = 0; k + 1 < r.frames.size(); ++k) EXPECT_FALSE(r.frames[k].blocks.at("blue").in_drawer);
+  // Slides at table height first, then drops: z leaves its start only after the slide phase.
+  for (std::size_t k = 0; k < r.frames.size(); ++k) {
+    const auto& p = r.frames[k].blocks.at("blue").position;
+    if (r.phase[k] <= kSlidePhase) EXPECT_EQ(p[2], spec.transition.from_position[2]) << k;
+    if (r.phase[k] >= kSlidePhase) {
+      EXPECT_NEAR(p[0], spec.transition.to_position[0], 1e-12) << k;
+      EXPECT_NEAR(p[1], spec.transition.to_position[1], 1e-12) << k;
+    }
+  }
   EXPECT_TRUE(r.frames.back().blocks.at("blue").in_drawer);
   EXPECT_EQ(r.frames.back().blocks.at("red"), oi.state->blocks.at("red"));  // others stay
 }

@@ -72,6 +72,13 @@ inline std::string_view to_string(TransitionKind v) {
 inline std::string_view to_string(Profile v) { return detail::kProfiles[static_cast<int>(v)]; }
 inline std::string_view to_string(Easing v) { return detail::kEasings[static_cast<int>(v)]; }
 
+/// "linear", "smoothstep", "min_jerk" or "cosine"; ValueError listing them otherwise.
+inline Easing easing_from_name(std::string_view name) {
+  for (std::size_t i = 0; i < detail::kEasings.size(); ++i)
+    if (detail::kEasings[i] == name) return static_cast<Easing>(i);
+  fail<ValueError>("easing_from_name(): unknown easing '", name, "'; valid: linear, smoothstep, min_jerk, cosine");
+}
+
 /// A one-degree-of-freedom joint; its name is the key in the scene state's "joints".
 struct Joint {
   std::string name;

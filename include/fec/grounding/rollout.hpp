@@ -7,7 +7,8 @@
 // the CALVIN button), clamped to the spec's joint limits. Lights driven by that joint follow
 // the ontology's light rules (toggle on each rising edge past the threshold, or on while past
 // it), blocks inside a container move with its joint, and a free body (push_into_drawer)
-// travels from -> to and is in the drawer at the last frame. The same spec and initial
+// slides horizontally from -> above to (eased over the first kSlidePhase of the clip), then
+// drops to `to` (eased over the rest), and is in the drawer at the last frame. The same spec and initial
 // state give the same frames at every call. check_completion() evaluates the spec's success
 // rule on a start and an end state (the optional completion check of the paper).
 #pragma once
@@ -58,6 +59,10 @@ struct Rollout {
     return {{"phase", phase}, {"joint", joint}, {"frames", f}};
   }
 };
+
+/// A free body slides horizontally during this first part of the phase, then drops (it is
+/// pushed over the table edge and falls into the drawer, instead of cutting through the edge).
+inline constexpr double kSlidePhase = 0.75;
 
 /// Maps a spec to T frames, starting from the ontology's initial scene state.
 inline Rollout roll_out(const TaskSpec& spec, const Ontology& ontology) {
@@ -118,10 +123,12 @@ inline Rollout roll_out(const TaskSpec& spec, const Ontology& ontology) {
               ": a free-body transition moves with profile 'reach', got '", to_string(tr.profile), "'");
     SceneState s = start;
     for (int k = 0; k < T; ++k) {
-      const double f = ease(easing, r.phase[static_cast<std::size_t>(k)]);
+      const double ph = r.phase[static_cast<std::size_t>(k)];
+      const double f_xy = ease(easing, ph / kSlidePhase);
+      const double f_z = ease(easing, (ph - kSlidePhase) / (1.0 - kSlidePhase));
       auto& b = s.blocks[tr.body];
       for (std::size_t i = 0; i < 3; ++i)
-        b.position[i] = tr.from_position[i] + (tr.to_position[i] - tr.from_position[i]) * f;
+        b.position[i] = tr.from_position[i] + (tr.to_position[i] - tr.from_position[i]) * (i < 2 ? f_xy : f_z);
       b.in_drawer = k == T - 1;
       r.frames.push_back(s);
     }
