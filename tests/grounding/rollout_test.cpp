@@ -125,7 +125,9 @@ TEST(Rollout, BlockTravelsIntoTheDrawer) {
   // Slides at table height first, then drops: z leaves its start only after the slide phase.
   for (std::size_t k = 0; k < r.frames.size(); ++k) {
     const auto& p = r.frames[k].blocks.at("blue").position;
-    if (r.phase[k] <= kSlidePhase) EXPECT_EQ(p[2], spec.transition.from_position[2]) << k;
+    if (r.phase[k] <= kSlidePhase) {
+      EXPECT_EQ(p[2], spec.transition.from_position[2]) << k;
+    }
     if (r.phase[k] >= kSlidePhase) {
       EXPECT_NEAR(p[0], spec.transition.to_position[0], 1e-12) << k;
       EXPECT_NEAR(p[1], spec.transition.to_position[1], 1e-12) << k;
