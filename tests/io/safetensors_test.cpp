@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <fstream>
@@ -263,6 +264,20 @@ TEST(SafetensorsWriter, ViewBorrowsWithoutCopying) {
   weights[1] = 20;  // a borrowed buffer is read at write time
   const auto f = SafetensorsFile::from_bytes(w.to_bytes());
   EXPECT_EQ(f.read_as<float>("w"), (std::vector<float>{1, 20, 3}));
+}
+
+TEST(Safetensors, ManyEntries) {
+  // A state dict of many small tensors: names, offsets and values all survive.
+  SafetensorsWriter w;
+  constexpr int kCount = 5000;
+  for (int i = 0; i < kCount; ++i)
+    w.add("layer" + std::to_string(i) + ".weight", {2}, std::vector<float>{float(i), float(-i)});
+  const auto f = SafetensorsFile::from_bytes(w.to_bytes());
+  ASSERT_EQ(f.size(), static_cast<std::size_t>(kCount));
+  const auto names = f.names();
+  EXPECT_TRUE(std::is_sorted(names.begin(), names.end()));
+  for (int i = 0; i < kCount; i += 499)
+    EXPECT_EQ(f.read_as<float>("layer" + std::to_string(i) + ".weight"), (std::vector<float>{float(i), float(-i)}));
 }
 
 TEST(Safetensors, WritesAndOpensFilesOnDisk) {

@@ -44,6 +44,7 @@
 #include <system_error>
 #include <tuple>
 #include <type_traits>
+#include <unordered_set>
 #include <utility>
 #include <vector>
 
@@ -176,15 +177,14 @@ inline SafetensorsHeader parse_header(std::string_view text, std::uint64_t data_
   using nlohmann::json;
   // Top-level keys arrive at depth 1; a valid header never opens a container deeper than
   // depth 2 (an entry's shape array), so deeper nesting is refused while parsing.
-  std::vector<std::string> seen;
+  std::unordered_set<std::string> seen;
   const json::parser_callback_t guard = [&](int depth, json::parse_event_t event, json& parsed) {
     if ((event == json::parse_event_t::object_start || event == json::parse_event_t::array_start) &&
         depth > 2)
       fail<ParseError>(file, ": header JSON nests deeper than a safetensors header can");
     if (event == json::parse_event_t::key && depth == 1) {
-      seen.push_back(parsed.get<std::string>());
-      if (seen.size() > 1 && std::find(seen.begin(), seen.end() - 1, seen.back()) != seen.end() - 1)
-        fail<ParseError>(file, ": entry ", quote_name(seen.back()), " appears twice in the header");
+      auto [it, fresh] = seen.insert(parsed.get<std::string>());
+      FEC_CHECK(fresh, ParseError, file, ": entry ", quote_name(*it), " appears twice in the header");
     }
     return true;
   };
@@ -226,14 +226,15 @@ inline SafetensorsHeader parse_header(std::string_view text, std::uint64_t data_
   });
   std::uint64_t expected = 0;
   const SafetensorsEntry* prev = nullptr;
+  auto after = [&] {  // only formatted when a check fails
+    return prev ? concat_message("entry ", quote_name(prev->name), " [", prev->begin, ", ", prev->end, "]")
+                : std::string("the start of the data buffer");
+  };
   for (const auto* e : by_offset) {
-    const std::string after =
-        prev ? concat_message("entry ", quote_name(prev->name), " [", prev->begin, ", ", prev->end, "]")
-             : std::string("the start of the data buffer");
     FEC_CHECK(e->begin >= expected, ParseError, file, ": entry ", quote_name(e->name), " data_offsets [",
-              e->begin, ", ", e->end, "] overlap ", after);
+              e->begin, ", ", e->end, "] overlap ", after());
     FEC_CHECK(e->begin == expected, ParseError, file, ": entry ", quote_name(e->name), " data_offsets [",
-              e->begin, ", ", e->end, "] leave a gap of ", e->begin - expected, " bytes after ", after);
+              e->begin, ", ", e->end, "] leave a gap of ", e->begin - expected, " bytes after ", after());
     expected = e->end;
     prev = e;
   }
