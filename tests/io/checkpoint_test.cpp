@@ -60,7 +60,7 @@ template <std::floating_point T>
 ::testing::AssertionResult same_run(Trainer<T>& a, Trainer<T>& b) {
   if (auto r = same_dict(nn::state_dict<T>(a.net), nn::state_dict<T>(b.net)); !r) return r << " (model)";
   if (auto r = same_dict(a.opt.state_dict(), b.opt.state_dict()); !r) return r << " (optimizer)";
-  if (auto r = same_dict(a.sched.template state_dict<T>(), b.sched.template state_dict<T>()); !r)
+  if (auto r = same_dict(a.sched.template state_dict<double>(), b.sched.template state_dict<double>()); !r)
     return r << " (scheduler)";
   if (!(a.data.snapshot() == b.data.snapshot())) return ::testing::AssertionFailure() << "data generator differs";
   if (!(a.net.drop.generator().snapshot() == b.net.drop.generator().snapshot()))
@@ -146,7 +146,7 @@ TEST(Checkpoint, LayoutStoresGeneratorWordsAndStepExactly) {
   EXPECT_EQ(f.entry("model.bn.num_batches_tracked").shape, std::vector<std::int64_t>{});
   EXPECT_EQ(f.entry("optim.state.0.max_exp_avg_sq").dtype, Dtype::F64);
   EXPECT_TRUE(f.contains("optim.group.0.lr"));
-  EXPECT_TRUE(f.contains("sched.last_step"));
+  EXPECT_EQ(f.entry("sched.last_step").dtype, Dtype::F64);
   EXPECT_EQ(f.entry("rng.data.state").dtype, Dtype::U64);
   EXPECT_EQ(f.entry("rng.data.state").shape, std::vector<std::int64_t>{4});
   EXPECT_EQ(f.entry("rng.data.has_spare_normal").dtype, Dtype::BOOL);
@@ -174,10 +174,19 @@ TEST(Checkpoint, StepBeyondFloatPrecisionAndWordsWithHighBitsSurvive) {
   Generator g(0);
   g.restore({{~std::uint64_t{0}, std::uint64_t{1} << 63, 0x0123456789abcdefULL, 1}, true, -0.0});
   const std::int64_t step = (std::int64_t{1} << 53) + 1;  // not a double, let alone a float
-  save_checkpoint<float>(path, {.module = net, .generators = {{"g", &g}}, .step = step});
+  // A float run's scheduler past 2^24 steps: last_step is stored in F64, so it stays exact.
+  optim::AdamW<float> opt(nn::parameters<float>(net));
+  optim::StepLR sched(opt, {.step_size = 1000, .gamma = 0.5});
+  const index_t far = (index_t{1} << 24) + 1;
+  sched.load_state_dict<double>({{"last_step", Tensor<double>::scalar(static_cast<double>(far))},
+                                 {"base_lr.0", Tensor<double>::scalar(opt.lr())}});
+  save_checkpoint<float>(path, {.module = net, .scheduler = &sched, .generators = {{"g", &g}}, .step = step});
   Generator h(5);
   Net<float> other(init);
-  const auto info = load_checkpoint<float>(path, {.module = other, .generators = {{"g", &h}}});
+  optim::AdamW<float> opt2(nn::parameters<float>(other));
+  optim::StepLR sched2(opt2, {.step_size = 1000, .gamma = 0.5});
+  const auto info = load_checkpoint<float>(path, {.module = other, .scheduler = &sched2, .generators = {{"g", &h}}});
+  EXPECT_EQ(sched2.last_step(), far);
   EXPECT_EQ(info.step, step);
   EXPECT_TRUE(h.snapshot() == g.snapshot());
   EXPECT_TRUE(std::signbit(h.snapshot().spare_normal));
@@ -548,6 +557,8 @@ TEST_F(CheckpointBadInput, MalformedEntriesAndMetadataAreParseErrors) {
        "step: -3 is negative"},
       {"step_as_float", [](RawFile& r) { r.entries["step"] = {Dtype::F32, {}, bytes_of({8.0f})}; },
        "step: dtype F32, expected I64"},
+      {"sched_as_float", [](RawFile& r) { r.entries["sched.last_step"] = {Dtype::F32, {}, bytes_of({8.0f})}; },
+       "sched.last_step: dtype F32, expected F64"},
       {"model_as_f16",
        [](RawFile& r) { r.entries["model.fc2.bias"] = {Dtype::F16, {3}, std::vector<std::byte>(6)}; },
        "model.fc2.bias: dtype F16, expected F32"},

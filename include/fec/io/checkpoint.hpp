@@ -11,7 +11,8 @@
 // File layout (tensor names; every scalar is a 0-dim tensor):
 //   model.<name>                  parameters and buffers by their PyTorch names, dtype of T
 //   optim.<key>                   Optimizer<T>::state_dict() (optim/optimizer.hpp naming), T
-//   sched.<key>                   LrScheduler::state_dict<T>() (last_step, base_lr.<g>), T
+//   sched.<key>                   LrScheduler::state_dict<double>() (last_step, base_lr.<g>),
+//                                 F64 whatever T is, so last_step stays exact beyond 2^24
 //   rng.<name>.state              U64 [4]: the xoshiro256** words, bit for bit
 //   rng.<name>.has_spare_normal   BOOL []: Box-Muller's kept second value...
 //   rng.<name>.spare_normal       F64 []: ...and that value (F64 is stored as its own bits)
@@ -19,8 +20,8 @@
 //   __metadata__ {"fec_checkpoint": "<JSON>"}, the JSON holding format_version, fec_version,
 //   dtype ("F32"/"F64"), optimizer and scheduler names (or null), generator names, and the
 //   user's "metadata" value.
-// Nothing passes through a lossy conversion: tensors are stored in T's own dtype and a
-// checkpoint loads only into the same T (ValueError otherwise).
+// Nothing passes through a lossy conversion: model and optimizer tensors are stored in T's
+// own dtype and a checkpoint loads only into the same T (ValueError otherwise).
 //
 // Writing goes through SafetensorsWriter::write, i.e. io::atomic_write (temporary file,
 // fsync, rename): a failed or interrupted write leaves the previous checkpoint intact.
@@ -190,7 +191,7 @@ struct CheckpointContent {
   CheckpointInfo info;
   nn::StateDict<T> model;
   optim::OptimizerState<T> optim;
-  optim::OptimizerState<T> sched;
+  optim::OptimizerState<double> sched;
   std::map<std::string, Generator::Snapshot> generators;
 };
 
@@ -274,9 +275,9 @@ CheckpointContent<T> read_checkpoint(const std::filesystem::path& path, std::str
     return ok;
   };
   const std::vector<std::int64_t> scalar{}, words{4};
-  auto read_tensor = [&](const SafetensorsEntry& e) {
-    Tensor<T> t = Tensor<T>::empty(Shape(e.shape.begin(), e.shape.end()));
-    file.read_into<T>(e.name, t.span());
+  auto read_tensor = [&]<std::floating_point U>(const SafetensorsEntry& e, U) {
+    Tensor<U> t = Tensor<U>::empty(Shape(e.shape.begin(), e.shape.end()));
+    file.read_into<U>(e.name, t.span());
     return t;
   };
 
@@ -293,19 +294,19 @@ CheckpointContent<T> read_checkpoint(const std::filesystem::path& path, std::str
       continue;
     }
     if (!with_tensors) continue;
-    if (n.starts_with(model_prefix) || n.starts_with(optim_prefix) || n.starts_with(sched_prefix)) {
-      const bool is_optim = n.starts_with(optim_prefix), is_sched = n.starts_with(sched_prefix);
-      if ((is_optim && !c.info.optimizer) || (is_sched && !c.info.scheduler)) {
-        problems.push_back(e.name + ": unexpected entry (the metadata lists no " +
-                           (is_optim ? "optimizer" : "scheduler") + ")");
-        continue;
-      }
-      if (!expect(e, dtype_of<T>, nullptr)) continue;
-      auto& dict = is_optim ? c.optim : is_sched ? c.sched : c.model;
-      const std::size_t prefix = (is_optim ? optim_prefix : is_sched ? sched_prefix : model_prefix).size();
-      dict.emplace(std::string(n.substr(prefix)), read_tensor(e));
+    const bool is_model = n.starts_with(model_prefix), is_optim = n.starts_with(optim_prefix),
+               is_sched = n.starts_with(sched_prefix);
+    if ((is_optim && !c.info.optimizer) || (is_sched && !c.info.scheduler)) {
+      problems.push_back(e.name + ": unexpected entry (the metadata lists no " +
+                         (is_optim ? "optimizer" : "scheduler") + ")");
       continue;
     }
+    if ((is_model || is_optim) && expect(e, dtype_of<T>, nullptr))
+      (is_optim ? c.optim : c.model).emplace(std::string(n.substr((is_optim ? optim_prefix : model_prefix).size())),
+                                             read_tensor(e, T{}));
+    if (is_sched && expect(e, Dtype::F64, nullptr))
+      c.sched.emplace(std::string(n.substr(sched_prefix.size())), read_tensor(e, double{}));
+    if (is_model || is_optim || is_sched) continue;
     if (n.starts_with(rng_prefix)) {
       const std::string_view rest = n.substr(rng_prefix.size());
       const auto dot = rest.rfind('.');
@@ -418,8 +419,8 @@ void save_checkpoint(const std::filesystem::path& path, const Checkpoint<T>& ckp
     w.add_view(std::string(detail::model_prefix) + name, Shape(t.shape()), t.span());
   const optim::OptimizerState<T> optim = ckpt.optimizer ? ckpt.optimizer->state_dict() : optim::OptimizerState<T>{};
   for (const auto& [key, t] : optim) w.add_view(std::string(detail::optim_prefix) + key, Shape(t.shape()), t.span());
-  const optim::OptimizerState<T> sched =
-      ckpt.scheduler ? ckpt.scheduler->template state_dict<T>() : optim::OptimizerState<T>{};
+  const optim::OptimizerState<double> sched =
+      ckpt.scheduler ? ckpt.scheduler->template state_dict<double>() : optim::OptimizerState<double>{};
   for (const auto& [key, t] : sched) w.add_view(std::string(detail::sched_prefix) + key, Shape(t.shape()), t.span());
   for (const auto& [name, g] : ckpt.generators) {
     const Generator::Snapshot s = g->snapshot();
@@ -487,8 +488,8 @@ CheckpointInfo load_checkpoint(const std::filesystem::path& path, const Checkpoi
     loader.load("optimizer", [&] { opt->load_state_dict(c.optim); },
                 [opt, old = opt->state_dict()] { opt->load_state_dict(old); });
   if (optim::LrScheduler* sched = targets.scheduler)
-    loader.load("scheduler", [&] { sched->template load_state_dict<T>(c.sched); },
-                [sched, old = sched->template state_dict<T>()] { sched->template load_state_dict<T>(old); });
+    loader.load("scheduler", [&] { sched->template load_state_dict<double>(c.sched); },
+                [sched, old = sched->template state_dict<double>()] { sched->template load_state_dict<double>(old); });
   for (const auto& [name, g] : targets.generators) g->restore(c.generators.at(name));
   return info;
 }
