@@ -10,6 +10,13 @@ target_compile_definitions(fec_test_support INTERFACE
   FEC_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 target_link_libraries(fec_test_support INTERFACE fec::fec GTest::gtest GTest::gtest_main)
 
+# One precompiled header for every per-folder test program: gtest, Eigen, nlohmann_json and the
+# core parse once instead of once per test file (most of a test file's compile time).
+add_library(fec_test_pch OBJECT ${CMAKE_CURRENT_SOURCE_DIR}/support/pch.cpp)
+target_link_libraries(fec_test_pch PRIVATE fec_test_support)
+target_precompile_headers(fec_test_pch PRIVATE <gtest/gtest.h> <Eigen/Core> <nlohmann/json.hpp>
+                          <fec/core.hpp>)
+
 file(GLOB fec_test_dirs LIST_DIRECTORIES true RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}
      ${CMAKE_CURRENT_SOURCE_DIR}/*)
 foreach(dir IN LISTS fec_test_dirs)
@@ -27,5 +34,6 @@ foreach(dir IN LISTS fec_test_dirs)
   set(exe fec_${dir}_tests)
   add_executable(${exe} ${srcs})
   target_link_libraries(${exe} PRIVATE fec_test_support)
+  target_precompile_headers(${exe} REUSE_FROM fec_test_pch)
   gtest_discover_tests(${exe} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
 endforeach()
