@@ -73,7 +73,8 @@ inline constexpr int checkpoint_format_version = 1;
 /// The "__metadata__" key holding the checkpoint's JSON.
 inline constexpr std::string_view checkpoint_metadata_key = "fec_checkpoint";
 
-/// Read access to any module's state (what save_checkpoint takes as `.module`).
+/// Read access to any module's state (what save_checkpoint takes as `.module`). It refers
+/// to the module, as the other fields of Checkpoint do: build it for the call.
 template <std::floating_point T>
 class ModuleView {
  public:
