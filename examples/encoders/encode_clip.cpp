@@ -19,17 +19,6 @@
 
 namespace {
 
-/// Frames (RGB bytes) -> [N, 3, H, W] in [0, 1].
-fec::Tensor<float> to_tensor(const std::vector<fec::kitchen::Image>& images) {
-  const int h = images.front().height, w = images.front().width;
-  auto t = fec::Tensor<float>::empty({static_cast<fec::index_t>(images.size()), 3, h, w});
-  float* p = t.data();
-  for (const auto& im : images)
-    for (int c = 0; c < 3; ++c)
-      for (int i = 0; i < h * w; ++i) *p++ = im.rgb[3 * i + c] / 255.0f;
-  return t;
-}
-
 double norm(const fec::Tensor<float>& t) {
   double s = 0;
   for (float v : t.span()) s += double(v) * v;
@@ -66,7 +55,7 @@ int main(int argc, char** argv) {
     fec::conditioning::FutureConditioner<fec::encoders::ResNet18<float>> conditioner(std::move(resnet), {}, gen);
     fec::NoGradGuard no_grad;
     const auto t0 = std::chrono::steady_clock::now();
-    const fec::Var<float> e = conditioner.embed(fec::Var<float>(to_tensor(clip)));
+    const fec::Var<float> e = conditioner.embed(fec::Var<float>(images_to_tensor(clip)));
     const fec::Var<float> g = conditioner.condition(e);
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::printf("task %s (%d expert steps, success %d), clip [%ld, 3, %d, %d], weights: %s\n", task.c_str(), ep.steps(),

@@ -1,5 +1,12 @@
-// fec/fec.hpp: the umbrella header. Including it brings in the whole toolkit;
-// per-area umbrellas (core.hpp, nn.hpp, rl.hpp, grounding.hpp, ...) bring in one area.
+// fec/fec.hpp: the umbrella header. Including it brings in the whole toolkit; the area
+// umbrellas bring in one area each.
 #pragma once
 
 #include "fec/core.hpp"
+#include "fec/nn.hpp"
+#include "fec/optim.hpp"
+#include "fec/io.hpp"
+#include "fec/encoders.hpp"
+#include "fec/conditioning.hpp"
+#include "fec/grounding.hpp"
+#include "fec/rl.hpp"

@@ -12,6 +12,7 @@
 #include <stb/stb_image_write.h>
 
 #include "fec/core/error.hpp"
+#include "fec/core/tensor.hpp"
 
 namespace fec::kitchen {
 
@@ -61,6 +62,23 @@ inline void write_png(const std::string& path, const Image& img) {
 /// Writes rows of frames (e.g. row 0 with the robot, row 1 robot-free) as one PNG strip.
 inline void write_png_strip(const std::string& path, const std::vector<std::vector<Image>>& rows) {
   write_png(path, tile_strip(rows));
+}
+
+/// Frames of one size -> a tensor [N, 3, H, W] with values in [0, 1] (what the frame
+/// encoders take).
+template <std::floating_point T = float>
+Tensor<T> images_to_tensor(const std::vector<Image>& images) {
+  FEC_CHECK(!images.empty(), ValueError, "images_to_tensor(): no images");
+  const int h = images.front().height, w = images.front().width;
+  Tensor<T> t = Tensor<T>::empty({static_cast<index_t>(images.size()), 3, h, w});
+  T* p = t.data();
+  for (const Image& im : images) {
+    FEC_CHECK(im.width == w && im.height == h, ShapeError, "images_to_tensor(): a ", im.width, "x", im.height,
+              " image among ", w, "x", h, " ones");
+    for (int c = 0; c < 3; ++c)
+      for (int i = 0; i < h * w; ++i) *p++ = static_cast<T>(im.rgb[3 * i + c]) / T(255);
+  }
+  return t;
 }
 
 }  // namespace fec::kitchen
