@@ -158,27 +158,23 @@ TEST(Determinism, MatmulAndMlpWithShallowDepthIndependentOfThreadCount) {
   EXPECT_TRUE(all_bitwise_equal(one.grads, two.grads));
 }
 
-// KNOWN ISSUE (reported, not hidden): for K beyond one depth block Eigen 3.4 picks the
-// depth block kc from the thread count (computeProductBlockingSizes caps kc at 320 when
-// threaded; single-threaded it takes up to ~800 from the L1 size), so the K sum is split
-// differently and the last bits differ between 1 and 2 threads. Measured here: K = 384,
-// 512, 1024 differ; K <= 320 agree (48 KiB L1, float and double). This test pins the
-// size of the difference (rounding only) and records whether the bits agree; it turns
-// into a bitwise assertion once kernels::gemm fixes its K blocking.
-TEST(Determinism, KnownIssueMatmulWithDeepKDiffersInLastBitsAcrossThreadCounts) {
-  auto deep = [] {
-    fec::Generator g(5);
-    const Var<float> a(fec::randn<float>({256, 1024}, g)), b(fec::randn<float>({1024, 256}, g));
-    return std::vector<Tensor<float>>{fec::matmul(a, b).value()};
-  };
-  const auto one = with_threads(1, deep), two = with_threads(2, deep);
-  const bool bitwise = fec::bitwise_equal(one[0], two[0]);
-  RecordProperty("deep_k_gemm_bitwise_equal_across_threads", bitwise ? "yes" : "no");
-  if (!bitwise) std::cout << "[ KNOWN    ] Eigen GEMM with K = 1024: 1 vs 2 threads differ in the last bits\n";
-  double worst = 0;
-  for (fec::index_t i = 0; i < one[0].numel(); ++i)
-    worst = std::max(worst, std::abs(double(one[0][i]) - double(two[0][i])));
-  EXPECT_LT(worst, 1e-3);  // |C| ~ sqrt(1024) = 32; float rounding of a 1024-term sum
+// Deep K: Eigen's own threaded GEMM picks its depth block from the thread count (kc capped
+// at 320 when threaded, ~800 single-threaded), so its last bits changed between 1 and 2
+// threads for K = 384, 512, 1024. kernels::gemm now keeps Eigen single-threaded and splits C
+// into fixed 64-row blocks, so the products, their gradients and a deep linear layer are
+// bitwise equal across thread counts.
+TEST(Determinism, DeepKMatmulAndItsGradientsAreBitwiseEqualAcrossThreadCounts) {
+  for (fec::index_t k : {384, 512, 1024}) {
+    auto deep = [k] {
+      fec::Generator g(5);
+      const Var<float> a = fec::param(fec::randn<float>({256, k}, g)), b = fec::param(fec::randn<float>({k, 200}, g));
+      const Var<float> c = fec::matmul(a, b);
+      fec::sum(fec::tanh(c)).backward();
+      return std::vector<Tensor<float>>{c.value(), a.grad(), b.grad()};
+    };
+    const auto one = with_threads(1, deep), two = with_threads(2, deep);
+    for (std::size_t i = 0; i < one.size(); ++i) EXPECT_TRUE(fec::bitwise_equal(one[i], two[i])) << "K = " << k << ", tensor " << i;
+  }
 }
 
 #endif  // FEC_HAS_OPENMP
