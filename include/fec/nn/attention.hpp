@@ -19,6 +19,8 @@
 #include <optional>
 #include <vector>
 
+#include <Eigen/Core>
+
 #include "fec/kernels/elementwise.hpp"
 #include "fec/kernels/gemm.hpp"
 #include "fec/nn/init.hpp"
@@ -86,7 +88,10 @@ void attention_softmax(T* p, index_t l, index_t s, const T* mask, index_t mask_r
     T* row = p + i * s;
     if (mask) {
       const T* mrow = mask + i * mask_rs;
-      for (index_t j = 0; j < s; ++j) row[j] += mrow[j * mask_cs];
+      if (mask_cs == 1)
+        Eigen::Map<Eigen::Array<T, Eigen::Dynamic, 1>>(row, s) += Eigen::Map<const Eigen::Array<T, Eigen::Dynamic, 1>>(mrow, s);
+      else
+        for (index_t j = 0; j < s; ++j) row[j] += mrow[j * mask_cs];
     }
     const index_t end = causal ? std::min(s, i + 1) : s;
     for (index_t j = end; j < s; ++j) row[j] = neg_inf;
@@ -96,13 +101,9 @@ void attention_softmax(T* p, index_t l, index_t s, const T* mask, index_t mask_r
       std::fill_n(row, s, T(0));
       continue;
     }
-    T sum = 0;
-    for (index_t j = 0; j < end; ++j) {
-      row[j] = std::exp(row[j] - m);
-      sum += row[j];
-    }
-    const T inv = T(1) / sum;
-    for (index_t j = 0; j < end; ++j) row[j] *= inv;
+    auto live = Eigen::Map<Eigen::Array<T, Eigen::Dynamic, 1>>(row, end);
+    live = (live - m).exp();  // Eigen's vectorised exp: the softmax's hot loop
+    live *= T(1) / live.sum();
     for (index_t j = end; j < s; ++j) row[j] = T(0);
   }
 }
@@ -194,11 +195,10 @@ std::pair<Var<T>, Tensor<T>> attention_with_probs(const Var<T>& q, const Var<T>&
         // dP = G V^T, then dS = P * (dP - rowsum(dP * P)) (the softmax backward).
         kernels::gemm(false, true, l, s, ev, T(1), G, ev, pv + b * s * ev, ev, T(0), ds.data(), s);
         for (index_t i = 0; i < l; ++i) {
-          T* row = ds.data() + i * s;
-          const T* prow = P + i * s;
-          T dot = 0;
-          for (index_t j = 0; j < s; ++j) dot += row[j] * prow[j];
-          for (index_t j = 0; j < s; ++j) row[j] = prow[j] * (row[j] - dot);
+          auto row = Eigen::Map<Eigen::Array<T, Eigen::Dynamic, 1>>(ds.data() + i * s, s);
+          const auto prow = Eigen::Map<const Eigen::Array<T, Eigen::Dynamic, 1>>(P + i * s, s);
+          const T dot = (row * prow).sum();
+          row = prow * (row - dot);
         }
         if (nq) kernels::gemm(false, false, l, e, s, scale, ds.data(), s, pk + b * s * e, e, T(0), dq.data() + b * l * e, e);
         if (nk) kernels::gemm(true, false, s, e, l, scale, ds.data(), s, pq + b * l * e, e, T(0), dk.data() + b * s * e, e);
