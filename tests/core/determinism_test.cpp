@@ -140,11 +140,8 @@ TEST(Determinism, ElementwiseAndReductionsIndependentOfThreadCount) {
   EXPECT_TRUE(all_bitwise_equal(one, two));
 }
 
-// GEMM goes through Eigen, whose threads split C into blocks. Each C element still sums
-// its K products in one order as long as Eigen's depth block kc is the same for every
-// thread count, which holds while K fits one depth block (K <= 64 is far inside it on
-// every CPU Eigen tunes for). The MLP below keeps every GEMM depth (in, hidden, batch for
-// dW) at 64 and its m x n x k large enough that Eigen does split the work.
+// A whole MLP step (linear, matmul, softmax, reductions and their gradients) and a plain
+// product large enough that kernels::gemm splits C across threads.
 TEST(Determinism, MatmulAndMlpWithShallowDepthIndependentOfThreadCount) {
   auto gemm_only = [] {
     fec::Generator g(4);
