@@ -17,6 +17,16 @@ target_link_libraries(fec_test_pch PRIVATE fec_test_support)
 target_precompile_headers(fec_test_pch PRIVATE <gtest/gtest.h> <Eigen/Core> <nlohmann/json.hpp>
                           <fec/core.hpp>)
 
+# fec_test_setup(<exe>): what every test program gets: the shared precompiled header, and a
+# unity build — a folder's test files compile as one translation unit, so the templates they
+# share (the same layers in float and double) are instantiated once per folder instead of once
+# per file. Each file keeps its helpers in `namespace FEC_TEST_UNIT`, a name unique per file.
+function(fec_test_setup exe)
+  target_precompile_headers(${exe} REUSE_FROM fec_test_pch)
+  set_target_properties(${exe} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0
+                        UNITY_BUILD_UNIQUE_ID FEC_TEST_UNIT)
+endfunction()
+
 file(GLOB fec_test_dirs LIST_DIRECTORIES true RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}
      ${CMAKE_CURRENT_SOURCE_DIR}/*)
 foreach(dir IN LISTS fec_test_dirs)
@@ -34,6 +44,6 @@ foreach(dir IN LISTS fec_test_dirs)
   set(exe fec_${dir}_tests)
   add_executable(${exe} ${srcs})
   target_link_libraries(${exe} PRIVATE fec_test_support)
-  target_precompile_headers(${exe} REUSE_FROM fec_test_pch)
+  fec_test_setup(${exe})
   gtest_discover_tests(${exe} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
 endforeach()

@@ -8,7 +8,7 @@
 #include "fec/core.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Shape;
 using fec::Tensor;
@@ -229,4 +229,4 @@ TEST(Autograd, LeafBackwardAndScalarSeed) {
   EXPECT_EQ(s.op_name(), std::string("leaf"));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

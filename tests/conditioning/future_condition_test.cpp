@@ -4,7 +4,7 @@
 
 #include "fec/conditioning/future_condition.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using namespace fec::conditioning;
 
@@ -35,4 +35,4 @@ TEST(WrongFuture, NeverTheSameTaskDeterministicBySeedAndCoversTheOthers) {
   EXPECT_THROW(pick_wrong_future({}, "open_drawer", 1), fec::ValueError);
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -7,7 +7,7 @@
 #include "support/fixtures.hpp"
 #include "support/gradcheck.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Tensor;
 using fec::Var;
@@ -141,4 +141,4 @@ TEST(FutureConditioner, BadInput) {
   expect([&] { fc.condition(Var<double>(Tensor<double>::zeros({8, 6})), Shift{8}); }, "shift 8");
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -5,7 +5,7 @@
 
 #include "fec/conditioning/future_transforms.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using namespace fec::conditioning;
 using Idx = std::vector<fec::index_t>;
@@ -92,4 +92,4 @@ TEST(FutureTransform, VariantDispatchAndNames) {
   EXPECT_EQ(to_string(NullFuture{}), "null");
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -6,7 +6,7 @@
 
 #include "fec/core/tensor.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Tensor;
 
@@ -67,4 +67,4 @@ TEST(Allocator, SteadyStateStepAllocatesNothingNew) {
   fec::release_cached_buffers();
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -10,7 +10,7 @@
 
 #include "fec/core.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Tensor;
 using fec::Var;
@@ -176,4 +176,4 @@ TEST(Determinism, DeepKMatmulAndItsGradientsAreBitwiseEqualAcrossThreadCounts) {
 
 #endif  // FEC_HAS_OPENMP
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

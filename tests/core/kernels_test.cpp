@@ -13,7 +13,7 @@
 #include "fec/kernels/reduce.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::index_t;
 using fec::Shape;
@@ -189,4 +189,4 @@ TEST(Kernels, GemmTransposesLeadingDimsAlphaBeta) {
   EXPECT_EQ(c.to_vector(), (std::vector<double>{0, 0, 0, 0}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

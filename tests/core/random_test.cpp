@@ -12,7 +12,7 @@
 #include "fec/core/random.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Generator;
 
@@ -222,4 +222,4 @@ TEST(Generator, TensorSamplers) {
                                                          {"rand_uniform()"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

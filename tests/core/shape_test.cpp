@@ -7,7 +7,7 @@
 #include "fec/core/shape.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Shape;
 
@@ -67,4 +67,4 @@ TEST(Shape, BroadcastStridesAreZeroOnBroadcastDims) {
   EXPECT_EQ(fec::broadcast_strides({}, {2, 2}), (Shape{0, 0}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -8,7 +8,7 @@
 #include "fec/core/tensor.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Shape;
 using fec::Tensor;
@@ -148,4 +148,4 @@ TEST(Tensor, CopyFillConvertCompare) {
   EXPECT_EQ(os.str(), "Tensor(shape=[2], values=[1.5, 2]) Tensor(undefined)");
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -5,7 +5,7 @@
 #include "fec/encoders/resnet.hpp"
 #include "support/gradcheck.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Var;
 using fec::encoders::ConvEncoder;
@@ -41,4 +41,4 @@ TEST(ConvEncoder, BadInput) {
   EXPECT_THROW(ConvEncoder<float>({.width = 6, .groups = 4}, gen), fec::ValueError);          // 4 !| 6
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

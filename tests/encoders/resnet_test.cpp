@@ -6,7 +6,7 @@
 #include "support/fixtures.hpp"
 #include "support/gradcheck.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Tensor;
 using fec::Var;
@@ -166,4 +166,4 @@ TEST(ResNet, BadInputNamesTheCallAndShape) {
   EXPECT_THROW(ResNet18<float>({.in_channels = 1}, gen), fec::ValueError);  // ImageNet stats need RGB
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

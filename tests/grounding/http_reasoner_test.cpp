@@ -16,7 +16,7 @@ using fec::test::HttpRequest;
 using fec::test::LoopbackServer;
 using nlohmann::json;
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 // A chat-completion envelope around an answer text.
 std::string envelope(const std::string& content, const std::string& finish = "stop") {
@@ -72,7 +72,6 @@ class HttpReasonerTest : public ::testing::Test {
   TaskSpec good_;
 };
 
-}  // namespace
 
 TEST_F(HttpReasonerTest, ValidAnswerIsUsedAndTheRequestIsWellFormed) {
   LoopbackServer server([&](const HttpRequest&, int) { return HttpReply{200, envelope(good_.to_json().dump())}; });
@@ -305,3 +304,5 @@ TEST(HttpReasonerOptionsTest, RejectsBadOptions) {
   EXPECT_EQ(HttpReasoner{}.temperature(Purpose::verification), 0.0);
   EXPECT_EQ(HttpReasoner{}.temperature(Purpose::enrichment), 0.2);
 }
+
+}  // namespace FEC_TEST_UNIT

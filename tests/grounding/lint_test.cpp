@@ -10,7 +10,7 @@
 using namespace fec::grounding;
 using fec::test::kitchen;
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 Task& task(Ontology& o, const std::string& n) {
   for (auto& t : o.tasks)
@@ -23,7 +23,6 @@ Object& object(Ontology& o, const std::string& n) {
   throw std::runtime_error("no object " + n);
 }
 
-}  // namespace
 
 TEST(Lint, KitchenOntologyIsClean) {
   for (const std::string scene : {"calvin", "robocasa"}) {
@@ -143,3 +142,5 @@ TEST(Lint, LoadOntologyValidates) {
   std::filesystem::remove(path);
   EXPECT_THROW(load_ontology("/nonexistent/ontology.json", "calvin"), fec::IoError);
 }
+
+}  // namespace FEC_TEST_UNIT

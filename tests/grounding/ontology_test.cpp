@@ -12,7 +12,7 @@ using namespace fec::grounding;
 using fec::test::kitchen;
 using nlohmann::json;
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 json kitchen_file() { return read_json_file(fec::test::kitchen_ontology_path()); }
 
@@ -27,7 +27,6 @@ void expect_parse_error(F&& f, const std::string& field) {
   }
 }
 
-}  // namespace
 
 TEST(Ontology, KitchenFileHasBothScenesAndTenTasks) {
   const json f = kitchen_file();
@@ -228,3 +227,5 @@ TEST(Condition, EvaluatesAbsoluteAndRelativeOps) {
   expect_parse_error([&] { cond({{"state", "joints.drawer"}, {"op", "becomes"}, {"value", 0.1}}); }, "c.op");
   expect_parse_error([&] { cond({{"state", "joints.drawer"}, {"op", "increase_by"}, {"value", -0.1}}); }, "c.value");
 }
+
+}  // namespace FEC_TEST_UNIT

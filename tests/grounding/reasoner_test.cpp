@@ -8,7 +8,7 @@ using namespace fec::grounding;
 using fec::test::kitchen;
 using fec::test::state_for;
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 void expect_refused(const TaskSpec& s, const Ontology& oi, const std::string& what) {
   try {
@@ -19,7 +19,6 @@ void expect_refused(const TaskSpec& s, const Ontology& oi, const std::string& wh
   }
 }
 
-}  // namespace
 
 TEST(CheckSpec, AcceptsCanonicalSpecsOfEveryTask) {
   for (const std::string scene : {"calvin", "robocasa"}) {
@@ -83,3 +82,5 @@ TEST(CheckSpec, FreeBodySpecs) {
   s.constraints.joint_limits = std::array<double, 2>{0.0, 0.22};
   expect_refused(s, oi, "joint_limits");
 }
+
+}  // namespace FEC_TEST_UNIT

@@ -10,7 +10,7 @@ using namespace fec::grounding;
 using fec::test::kitchen;
 using fec::test::state_for;
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 std::pair<Ontology, TaskSpec> spec_for(const std::string& task, const std::string& instance = {},
                                        SpecOptions opt = {}) {
@@ -20,7 +20,6 @@ std::pair<Ontology, TaskSpec> spec_for(const std::string& task, const std::strin
   return {oi, s};
 }
 
-}  // namespace
 
 TEST(Rollout, EasingCurves) {
   for (Easing e : {Easing::linear, Easing::smoothstep, Easing::min_jerk, Easing::cosine}) {
@@ -174,3 +173,5 @@ TEST(Rollout, CompletionCheckFromAFinalState) {
   end.joints["drawer"] = 0.13;
   EXPECT_TRUE(check_completion(spec, *oi.state, end).success);
 }
+
+}  // namespace FEC_TEST_UNIT

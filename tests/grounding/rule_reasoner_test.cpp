@@ -11,7 +11,7 @@ using namespace fec::grounding;
 using fec::test::kitchen;
 using fec::test::state_for;
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 std::string ground_task(const RuleReasoner& r, const std::string& cmd, const Ontology& o) {
   try {
@@ -21,7 +21,6 @@ std::string ground_task(const RuleReasoner& r, const std::string& cmd, const Ont
   }
 }
 
-}  // namespace
 
 TEST(RuleReasoner, EveryAliasGroundsToItsTask) {
   RuleReasoner r;
@@ -266,3 +265,5 @@ TEST(RuleReasoner, CalvinEvaluationStringsAndTrainingVariants) {
   const Ontology o = kitchen("calvin");
   for (const auto& [cmd, task] : cases) EXPECT_EQ(ground_task(r, cmd, o.initialise(state_for("calvin", task, true))), task) << cmd;
 }
+
+}  // namespace FEC_TEST_UNIT

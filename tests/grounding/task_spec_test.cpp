@@ -7,7 +7,7 @@
 using namespace fec::grounding;
 using nlohmann::json;
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 TaskSpec drawer_spec() {
   const Ontology oi = fec::test::kitchen("calvin").initialise(fec::test::default_state("calvin"));
@@ -28,7 +28,6 @@ void expect_field_error(const json& j, const std::string& field) {
   }
 }
 
-}  // namespace
 
 TEST(TaskSpec, JsonRoundTrip) {
   for (const TaskSpec& s : {drawer_spec(), block_spec()}) {
@@ -115,3 +114,5 @@ TEST(TaskSpec, SchemaIsAJsonSchemaDocument) {
   EXPECT_EQ(s["required"].size(), s["properties"].size());
   for (const auto& [k, v] : s["properties"].items()) EXPECT_TRUE(v.contains("type")) << k;
 }
+
+}  // namespace FEC_TEST_UNIT

@@ -12,7 +12,7 @@
 #include "io_test_util.hpp"
 
 namespace fec::io {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using test::read_file;
 using test::TempDir;
@@ -132,5 +132,5 @@ TEST(AtomicFile, PathWithoutFileNameIsRejected) {
   EXPECT_THROW(AtomicFile(std::filesystem::path("some/dir/")), IoError);
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec::io

@@ -35,7 +35,7 @@
 #include "support/expect_error.hpp"
 
 namespace fec::io {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using test::Net;
 using test::read_file;
@@ -625,5 +625,5 @@ TEST_F(CheckpointBadInput, BadSaveArgumentsThrowBeforeWriting) {
   EXPECT_TRUE(throws_with<ValueError>([&] { load_checkpoint<float>(path_, {}); }, {".module is required"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec::io

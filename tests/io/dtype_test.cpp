@@ -15,7 +15,7 @@
 #include <nlohmann/json.hpp>
 
 namespace fec::io {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 TEST(Dtype, NamesSizesAndLookupAgree) {
   const std::vector<std::pair<const char*, std::size_t>> expected = {
@@ -317,5 +317,5 @@ TEST(ConvertElements, EveryPairOfDtypesConvertsSmallIntegers) {
   }
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec::io

@@ -11,7 +11,7 @@
 #include "io_test_util.hpp"
 
 namespace fec::io {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using test::raw_file;
 using test::TempDir;
@@ -217,5 +217,5 @@ TEST(SafetensorsBadInput, FileShrunkAfterOpenGivesShortRead) {
   }
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec::io

@@ -16,7 +16,7 @@
 #include "fec/io/safetensors.hpp"
 
 namespace fec::io {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 std::vector<std::byte> valid_file() {
   SafetensorsWriter w;
@@ -106,5 +106,5 @@ TEST(SafetensorsFuzz, MutatedFilesFailCleanlyOrReadConsistently) {
   EXPECT_GT(outcome["ParseError"], 500);
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec::io

@@ -19,7 +19,7 @@
 #include "io_test_util.hpp"
 
 namespace fec::io {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using test::raw_file;
 using test::read_file;
@@ -339,5 +339,5 @@ TEST(Safetensors, ReadsFileLaidOutLikePyTorchSaveFile) {
   EXPECT_EQ(w.to_bytes(), read_file(dir + "pytorch_style.safetensors"));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec::io

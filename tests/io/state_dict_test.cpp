@@ -14,7 +14,7 @@
 #include "support/expect_error.hpp"
 
 namespace fec::io {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using test::Net;
 using test::TempDir;
@@ -138,5 +138,5 @@ TEST(StateDictFile, UnreadableFilesAreIoOrParseErrorsNamingTheFile) {
                                    {"no/such.safetensors"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec::io

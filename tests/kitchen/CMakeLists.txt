@@ -5,4 +5,7 @@ file(GLOB kitchen_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test
 add_executable(fec_kitchen_tests ${kitchen_test_srcs})
 target_include_directories(fec_kitchen_tests PRIVATE ${PROJECT_SOURCE_DIR}/examples/kitchen)
 target_link_libraries(fec_kitchen_tests PRIVATE fec_test_support)
+fec_test_setup(fec_kitchen_tests)
+# It defines STB_IMAGE_WRITE_IMPLEMENTATION before including stb: it must stay its own unit.
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/renderer_test.cpp PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
 gtest_discover_tests(fec_kitchen_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS kitchen)

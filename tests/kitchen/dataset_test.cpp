@@ -12,7 +12,7 @@
 using namespace fec::kitchen;
 using fec::kitchen::test::same_state;
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 std::filesystem::path temp_dir(const char* name) {
   const auto d = std::filesystem::temp_directory_path() / name;
@@ -20,7 +20,6 @@ std::filesystem::path temp_dir(const char* name) {
   return d;
 }
 
-}  // namespace
 
 TEST(KitchenDataset, SaveLoadIsExact) {
   const auto dir = temp_dir("fec_kitchen_dataset_test");
@@ -104,3 +103,5 @@ TEST(KitchenDataset, BadDatasetsAreClearErrors) {
   EXPECT_THROW(save_dataset(dir, {broken}), fec::ValueError);
   std::filesystem::remove_all(dir);
 }
+
+}  // namespace FEC_TEST_UNIT

@@ -15,7 +15,7 @@ using fec::kitchen::test::same_state;
 
 static_assert(fec::rl::Environment<KitchenEnv>);
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 // A fixed pseudo-random action sequence (no hidden state).
 std::array<double, 7> wiggle(int k) {
@@ -24,7 +24,6 @@ std::array<double, 7> wiggle(int k) {
   return a;
 }
 
-}  // namespace
 
 TEST(KitchenEnv, SameSeedAndActionsGiveSameStatesAndFrames) {
   for (const char* task : {"push_into_drawer", "OpenSingleDoor"}) {
@@ -157,3 +156,5 @@ TEST(KitchenEnv, SceneJsonIsTheCurrentState) {
   EXPECT_EQ(again["blocks"], env.scene_json()["blocks"]);
   EXPECT_EQ(again["end_effector"]["position"], env.scene_json()["end_effector"]["position"]);
 }
+
+}  // namespace FEC_TEST_UNIT

@@ -7,7 +7,7 @@
 
 using namespace fec::kitchen;
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 struct Rollout {
   bool success = false;
@@ -37,7 +37,6 @@ Rollout roll(TaskId task, std::uint64_t seed, ExpertOptions opt = {}) {
 
 class ExpertSuccess : public ::testing::TestWithParam<TaskId> {};
 
-}  // namespace
 
 TEST_P(ExpertSuccess, AtLeast95PercentOver100SeedsWithin200Steps) {
   const TaskId task = GetParam();
@@ -91,3 +90,5 @@ TEST(KitchenExpert, ActionsAreValid) {
   EXPECT_THROW(e.act(sample_initial_state(TaskId::open_drawer, 0)), fec::Error);  // no reset
   EXPECT_THROW(e.reset(sample_initial_state(TaskId::robocasa_close_drawer, 0)), fec::ValueError);
 }
+
+}  // namespace FEC_TEST_UNIT

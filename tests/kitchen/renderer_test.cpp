@@ -15,7 +15,7 @@
 
 using namespace fec::kitchen;
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 /// Pixel position of a world point for a camera (same pinhole model as the renderer).
 std::pair<int, int> project(const Camera& cam, const Vec3& p) {
@@ -45,7 +45,6 @@ int differing_pixels(const Image& a, const Image& b) {
   return n;
 }
 
-}  // namespace
 
 TEST(KitchenRenderer, SizesAreConfigurable) {
   Renderer r;
@@ -171,3 +170,5 @@ TEST(KitchenRenderer, PngStripRoundTrips) {
   EXPECT_THROW(write_png((dir / "no_such_dir" / "x.png").string(), rows[0][0]), fec::IoError);
   std::filesystem::remove_all(dir);
 }
+
+}  // namespace FEC_TEST_UNIT

@@ -54,7 +54,7 @@ TEST(KitchenScene, JsonRoundTripIsExact) {
     }
 }
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 std::string parse_error(const nlohmann::json& j) {
   try {
@@ -65,7 +65,6 @@ std::string parse_error(const nlohmann::json& j) {
   return "<no ParseError>";
 }
 
-}  // namespace
 
 TEST(KitchenScene, BadJsonNamesTheField) {
   const nlohmann::json good = to_json(sample_initial_state(TaskId::open_drawer, 2));
@@ -93,3 +92,5 @@ TEST(KitchenScene, BadJsonNamesTheField) {
   EXPECT_NE(parse_error(j).find("end_effector"), std::string::npos) << parse_error(j);
   EXPECT_NE(parse_error(nlohmann::json::array()).find("must be an object"), std::string::npos);
 }
+
+}  // namespace FEC_TEST_UNIT

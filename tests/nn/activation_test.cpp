@@ -8,7 +8,7 @@
 #include "support/gradcheck.hpp"
 
 namespace fec {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using testing::layers::Fixture;
 
@@ -62,5 +62,5 @@ TEST(Activations, HaveNoState) {
   EXPECT_EQ(fl(Var<float>(Tensor<float>::zeros({2, 3, 4}))).shape(), (Shape{2, 12}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec

@@ -11,7 +11,7 @@
 #include "support/gradcheck.hpp"
 
 namespace fec {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using testing::allclose;
 using testing::fixture_entry;
@@ -241,5 +241,5 @@ TEST(Attention, ResultsDoNotDependOnTheThreadCount) {
   for (std::size_t i = 0; i < one.size(); ++i) EXPECT_TRUE(bitwise_equal(one[i], two[i])) << i;
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec

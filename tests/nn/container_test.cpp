@@ -10,7 +10,7 @@
 #include "support/gradcheck.hpp"
 
 namespace fec {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using testing::allclose;
 using testing::fixture_entry;
@@ -168,5 +168,5 @@ TEST(ModuleList, NamesByIndexAndPropagatesTrainEval) {
   EXPECT_TRUE(throws_with<ValueError>([&] { mixed.at(5); }, {"ModuleList", "index 5"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec

@@ -14,7 +14,7 @@
 #include "fec/nn/upsample.hpp"
 #include "support/gradcheck.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::ExpandingArray;
 using fec::Generator;
@@ -449,4 +449,4 @@ TEST(ConvErrors, NameTheCallAndShapes) {
   expect_error<fec::ValueError>([] { (void)ExpandingArray<2>{1, 2, 3}; }, "ExpandingArray: expected 1 or 2 sizes, got 3");
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

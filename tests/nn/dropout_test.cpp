@@ -8,7 +8,7 @@
 #include "support/gradcheck.hpp"
 
 namespace fec {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using testing::layers::throws_with;
 
@@ -78,5 +78,5 @@ TEST(Dropout, BadPThrows) {
   EXPECT_TRUE(throws_with<ValueError>([&] { nn::Dropout<float>({.p = -0.1}, gen); }, {"Dropout", "-0.1"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec

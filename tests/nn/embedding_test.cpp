@@ -12,7 +12,7 @@
 #include "support/gradcheck.hpp"
 
 namespace fec {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using testing::allclose;
 using testing::fixture_entry;
@@ -120,5 +120,5 @@ TEST(TimestepEmbedding, FollowsTheFormulaInDouble) {
                                       {"timestep_embedding()", "downscale_freq_shift"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec

@@ -8,7 +8,7 @@
 #include "support/gradcheck.hpp"
 
 namespace fec {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using testing::allclose;
 using testing::fixture_entry;
@@ -69,5 +69,5 @@ TEST(FiLM, BadInputThrows) {
       {"film()", "[2, 3]", "gamma [2, 2]"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec

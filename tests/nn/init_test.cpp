@@ -10,7 +10,7 @@
 #include "fec/nn/linear.hpp"
 
 namespace fec {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using nn::init::FanMode;
 using nn::init::Nonlinearity;
@@ -133,5 +133,5 @@ TEST(Init, ConstantsAndSameSeedSameValues) {
   EXPECT_TRUE(bitwise_equal(a, b));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec

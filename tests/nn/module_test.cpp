@@ -8,7 +8,7 @@
 #include "layer_fixture.hpp"
 
 namespace fec {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using testing::layers::throws_with;
 
@@ -174,5 +174,5 @@ TEST(Module, StateDictRoundTripsIntoAFreshModule) {
   EXPECT_FALSE(a.block.fc1.weight().value().shares_storage_with(b.block.fc1.weight().value()));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec

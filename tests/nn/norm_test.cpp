@@ -9,7 +9,7 @@
 #include "support/gradcheck.hpp"
 
 namespace fec {
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using testing::allclose;
 using testing::fixture_entry;
@@ -293,5 +293,5 @@ TEST(Norms, NoGradRecordsNothing) {
   EXPECT_TRUE(y.is_leaf());
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT
 }  // namespace fec

@@ -7,7 +7,7 @@
 #include "fec/nn/pooling.hpp"
 #include "support/gradcheck.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Generator;
 using fec::index_t;
@@ -194,4 +194,4 @@ TEST(PoolErrors, NameTheCallAndShapes) {
                                 "adaptive_avg_pool2d(): input [1, 2, 0, 3] has an empty spatial dimension");
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

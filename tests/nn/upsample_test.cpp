@@ -7,7 +7,7 @@
 #include "fec/nn/upsample.hpp"
 #include "support/gradcheck.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Generator;
 using fec::index_t;
@@ -93,4 +93,4 @@ TEST(UpsampleErrors, NameTheCallAndShapes) {
       "upsample_nearest(): input [1, 1, 3] gives an empty output");
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -7,7 +7,7 @@
 #include "fec/core.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Shape;
 using fec::Tensor;
@@ -77,4 +77,4 @@ TEST(Arithmetic, FailedOpLeavesInputsUnchanged) {
   EXPECT_EQ(a.grad().to_vector(), (std::vector<double>{2, 2}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -8,7 +8,7 @@
 
 #include "ops/op_table.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::testing::OpCase;
 using fec::testing::op_cases;
@@ -54,4 +54,4 @@ TEST(OpTable, GradcheckRejectsAWrongBackwardRule) {
   EXPECT_FALSE(fec::testing::gradcheck(wrong_square, {fec::randn<double>({3}, g)}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

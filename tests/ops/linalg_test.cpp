@@ -5,7 +5,7 @@
 #include "fec/core.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::index_t;
 using fec::Shape;
@@ -97,4 +97,4 @@ TEST(Linear, ErrorsNameTheShapes) {
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::linear(x, w1); }, {"linear()", "[out, in]", "[3]"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -9,7 +9,7 @@
 #include "fec/core.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Reduction;
 using fec::Tensor;
@@ -117,4 +117,4 @@ TEST(Loss, ArgumentErrors) {
                                            {"gaussian_nll_loss()", "[2, 2]", "[2, 3]"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

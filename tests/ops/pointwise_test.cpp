@@ -8,7 +8,7 @@
 #include "fec/core.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Tensor;
 using fec::Var;
@@ -96,4 +96,4 @@ TEST(Pointwise, ClampRejectsInvertedBounds) {
   EXPECT_TRUE(fec::testing::throws_with<fec::ValueError>([&] { fec::clamp(x, 1.0, -1.0); }, {"clamp()", "1", "-1"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

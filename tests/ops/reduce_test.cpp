@@ -8,7 +8,7 @@
 #include "fec/core.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Shape;
 using fec::Tensor;
@@ -103,4 +103,4 @@ TEST(Reduce, ErrorsNameTheCallAndShape) {
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::max(empty); }, {"max()", "[0, 3]"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

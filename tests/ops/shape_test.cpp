@@ -6,7 +6,7 @@
 #include "fec/core.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Shape;
 using fec::Tensor;
@@ -82,4 +82,4 @@ TEST(ShapeOps, ErrorsNameTheCallAndShapes) {
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::flatten(x, 1, 0); }, {"flatten()"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -7,7 +7,7 @@
 #include "fec/core.hpp"
 #include "support/expect_error.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Tensor;
 using fec::Var;
@@ -53,4 +53,4 @@ TEST(Softmax, DimOutOfRangeThrows) {
   EXPECT_TRUE(fec::testing::throws_with<fec::ShapeError>([&] { fec::log_softmax(x, -3); }, {"log_softmax()", "-3"}));
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

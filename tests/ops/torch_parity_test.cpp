@@ -9,7 +9,7 @@
 
 #include "ops/op_table.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 using fec::Tensor;
 using fec::Var;
@@ -72,4 +72,4 @@ TEST(TorchParity, EveryFixtureRowMatchesTorch) {
   }
 }
 
-}  // namespace
+}  // namespace FEC_TEST_UNIT

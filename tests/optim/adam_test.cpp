@@ -9,7 +9,7 @@
 #include "fec/nn/linear.hpp"
 #include "optim_test_util.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 using fec::Tensor;
 using fec::Var;
 using fec::optim::Adam;
@@ -114,4 +114,4 @@ TEST(Adam, FitsALinearRegression) {
   for (fec::index_t j = 0; j < 5; ++j) EXPECT_NEAR(model.weight().value()[j], w_true[j], 5e-3);
   EXPECT_NEAR(model.bias().value()[0], b_true, 5e-3);
 }
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -10,7 +10,7 @@
 #include "fec/optim/clip_grad.hpp"
 #include "support/fixtures.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 using fec::Tensor;
 using fec::Var;
 using fec::optim::clip_grad_norm_;
@@ -99,4 +99,4 @@ TEST(ClipGradValue, ClampsEveryElement) {
   EXPECT_TRUE(fec::bitwise_equal(a.grad(), Tensor<double>::from({4}, {-1.0, -0.5, 0.2, 1.0})));
   EXPECT_THROW(clip_grad_value_<double>({a}, -1.0), fec::ValueError);
 }
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -4,7 +4,7 @@
 #include "fec/nn/linear.hpp"
 #include "fec/optim/ema.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 using fec::Tensor;
 using fec::Var;
 using fec::optim::ExponentialMovingAverage;
@@ -134,4 +134,4 @@ TEST(ExponentialMovingAverage, StateDictRoundTripAndErrors) {
   EXPECT_THROW(ExponentialMovingAverage<float>({p}, {.decay = 1.5}), fec::ValueError);
   EXPECT_THROW(ExponentialMovingAverage<float>(std::vector<Var<float>>{}), fec::ValueError);
 }
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -9,7 +9,7 @@
 #include "fec/optim/sgd.hpp"
 #include "support/fixtures.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 using fec::Tensor;
 using fec::Var;
 using namespace fec::optim;
@@ -136,4 +136,4 @@ TEST(LrScheduler, Errors) {
   StepLR sched(opt, {.step_size = 1});
   EXPECT_THROW(sched.step(one), fec::ValueError);
 }
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -11,7 +11,7 @@
 #include "fec/nn/linear.hpp"
 #include "optim_test_util.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 using fec::Tensor;
 using fec::Var;
 using fec::optim::Adam;
@@ -249,4 +249,4 @@ TEST(Optimizer, LoadStateDictListsEveryProblemAndChangesNothing) {
   EXPECT_TRUE(contains(msg, "group.1.lr: the optimizer has 1 group(s)")) << msg;
   EXPECT_TRUE(contains(msg, "state.1.exp_avg: the optimizer has 1 parameter(s)")) << msg;
 }
-}  // namespace
+}  // namespace FEC_TEST_UNIT

@@ -4,7 +4,7 @@
 
 #include "optim_test_util.hpp"
 
-namespace {
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 using fec::Tensor;
 using fec::Var;
 using fec::optim::SGD;
@@ -61,4 +61,4 @@ TEST(SGD, RejectsTorchsInvalidOptions) {
   EXPECT_NE(message({.momentum = 0.9, .dampening = 0.1, .nesterov = true}).find("dampening 0.1"), std::string::npos);
   EXPECT_NO_THROW(make({.momentum = 0.9, .nesterov = true}));
 }
-}  // namespace
+}  // namespace FEC_TEST_UNIT
