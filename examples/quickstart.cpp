@@ -1,4 +1,4 @@
-// fec_quickstart: Future-Experience Conditioning in one minute, end to end on the CPU.
+// fec_quickstart: Future-Experience Conditioning end to end on the CPU, in seconds.
 //
 // A point must move from where it is towards a goal it cannot see. Its observation is its
 // position only, so without a future the best action is a guess. A short future clip — 16
