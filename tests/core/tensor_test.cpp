@@ -34,6 +34,11 @@ TEST(Tensor, Factories) {
   EXPECT_FALSE(Tensor<float>().defined());
 }
 
+TEST(Tensor, AtOnAnUndefinedTensorThrowsInsteadOfDereferencingNull) {
+  const Tensor<float> t;
+  EXPECT_THROW(t.at({}), fec::ValueError);
+}
+
 TEST(Tensor, FactoryErrors) {
   EXPECT_TRUE(throws_with<fec::ShapeError>([] { Tensor<float>::from({2, 3}, {1, 2}); },
                                            {"Tensor::from()", "[2, 3]", "6", "2 values"}));

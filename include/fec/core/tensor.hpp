@@ -213,6 +213,7 @@ class Tensor {
 
  private:
   index_t flat_index(std::initializer_list<index_t> idx) const {
+    require_defined("Tensor::at()");
     FEC_CHECK(static_cast<index_t>(idx.size()) == dim(), ShapeError, "Tensor::at(): ", idx.size(),
               " indices for a rank-", dim(), " tensor of shape ", to_string(shape_));
     index_t flat = 0, d = 0;
