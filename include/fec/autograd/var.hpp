@@ -69,6 +69,11 @@ struct Node {
   std::function<void(Node&)> backward;  // reads `grad`, accumulates into inputs
 
   bool is_leaf() const { return inputs.empty(); }
+  std::size_t num_inputs() const { return inputs.size(); }
+  /// The value of input i, as a backward rule reads it.
+  const Tensor<T>& input_value(std::size_t i) const { return inputs[i]->value; }
+  /// This node's own value (the op's output), as a backward rule reads it.
+  const Tensor<T>& output_value() const { return value; }
   /// Whether input i wants a gradient (skip computing the ones nobody needs).
   bool input_needs_grad(std::size_t i) const { return inputs[i] && inputs[i]->requires_grad; }
 };

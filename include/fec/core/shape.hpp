@@ -33,6 +33,22 @@ inline index_t numel(const Shape& shape) {
   return n;
 }
 
+/// Number of elements of a shape, checked: throws ValueError naming `call` when a size is
+/// negative or the product overflows int64 (e.g. [2^62, 2, 0] read from a file).
+inline index_t checked_numel(const Shape& shape, const char* call) {
+  index_t n = 1;
+  bool overflow = false;
+  for (index_t s : shape) {
+    FEC_CHECK(s >= 0, ValueError, call, ": negative dimension in shape ", to_string(shape));
+    overflow = overflow || __builtin_mul_overflow(n, s, &n);
+  }
+  // A zero anywhere makes the true product 0, but a partial product may overflow first.
+  for (index_t s : shape)
+    if (s == 0) return 0;
+  FEC_CHECK(!overflow, ValueError, call, ": shape ", to_string(shape), " has more than 2^63 - 1 elements");
+  return n;
+}
+
 /// Row-major strides of a contiguous tensor of this shape, in elements.
 inline Shape contiguous_strides(const Shape& shape) {
   Shape strides(shape.size());

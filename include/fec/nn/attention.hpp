@@ -176,15 +176,15 @@ std::pair<Var<T>, Tensor<T>> attention_with_probs(const Var<T>& q, const Var<T>&
   Var<T> y = autograd::record(std::move(out), "scaled_dot_product_attention", {&q, &k, &v},
                               [probs, nb, l, s, e, ev, scale](autograd::Node<T>& n) {
     const T* g = n.grad.data();
-    const T* pq = n.inputs[0]->value.data();
-    const T* pk = n.inputs[1]->value.data();
-    const T* pv = n.inputs[2]->value.data();
+    const T* pq = n.input_value(0).data();
+    const T* pk = n.input_value(1).data();
+    const T* pv = n.input_value(2).data();
     const T* pp = probs.data();
     const bool nq = n.input_needs_grad(0), nk = n.input_needs_grad(1), nv = n.input_needs_grad(2);
     Tensor<T> dq, dk, dv;
-    if (nq) dq = Tensor<T>::empty(n.inputs[0]->value.shape());
-    if (nk) dk = Tensor<T>::empty(n.inputs[1]->value.shape());
-    if (nv) dv = Tensor<T>::empty(n.inputs[2]->value.shape());
+    if (nq) dq = Tensor<T>::empty(n.input_value(0).shape());
+    if (nk) dk = Tensor<T>::empty(n.input_value(1).shape());
+    if (nv) dv = Tensor<T>::empty(n.input_value(2).shape());
     parallel_for(0, nb, 1, [&](index_t lo, index_t hi) {
       std::vector<T> ds(static_cast<std::size_t>(l * s));
       for (index_t b = lo; b < hi; ++b) {

@@ -37,14 +37,14 @@ Var<T> film(const Var<T>& x, const Var<T>& gamma, const Var<T>& beta) {
   });
   return autograd::record(std::move(y), "film", {&x, &gamma, &beta}, [s](autograd::Node<T>& node) {
     const T* g = node.grad.data();
-    const T* px = node.inputs[0]->value.data();
-    const T* pg = node.inputs[1]->value.data();
-    const index_t rows = node.inputs[1]->value.numel();
+    const T* px = node.input_value(0).data();
+    const T* pg = node.input_value(1).data();
+    const index_t rows = node.input_value(1).numel();
     const bool need_x = node.input_needs_grad(0), need_g = node.input_needs_grad(1), need_b = node.input_needs_grad(2);
     Tensor<T> dx, dg, db;
-    if (need_x) dx = Tensor<T>::empty(node.inputs[0]->value.shape());
-    if (need_g) dg = Tensor<T>::empty(node.inputs[1]->value.shape());
-    if (need_b) db = Tensor<T>::empty(node.inputs[2]->value.shape());
+    if (need_x) dx = Tensor<T>::empty(node.input_value(0).shape());
+    if (need_g) dg = Tensor<T>::empty(node.input_value(1).shape());
+    if (need_b) db = Tensor<T>::empty(node.input_value(2).shape());
     parallel_for(0, rows, std::max<index_t>(1, 8192 / std::max<index_t>(s, 1)), [&](index_t lo, index_t hi) {
       for (index_t r = lo; r < hi; ++r) {
         const T* gr = g + r * s;

@@ -217,8 +217,8 @@ Var<T> grouped_norm(const Var<T>& x, const Var<T>* weight, const Var<T>* bias, c
   if (bias) inputs.push_back(*bias);
   return autograd::record(std::move(y), op, inputs, [v, wi, bi, mean, rstd](autograd::Node<T>& n) {
     const T* g = n.grad.data();
-    const T* xv = n.inputs[0]->value.data();
-    const T* w = wi >= 0 ? n.inputs[wi]->value.data() : nullptr;
+    const T* xv = n.input_value(0).data();
+    const T* w = wi >= 0 ? n.input_value(wi).data() : nullptr;
     if (n.input_needs_grad(0)) {
       Tensor<T> dx = Tensor<T>::empty(n.grad.shape());
       grouped_norm_backward_input(g, xv, w, mean.data(), rstd.data(), dx.data(), v);
@@ -227,8 +227,8 @@ Var<T> grouped_norm(const Var<T>& x, const Var<T>* weight, const Var<T>* bias, c
     const bool need_w = wi >= 0 && n.input_needs_grad(wi), need_b = bi >= 0 && n.input_needs_grad(bi);
     if (need_w || need_b) {
       Tensor<T> dw, db;
-      if (need_w) dw = Tensor<T>::empty(n.inputs[wi]->value.shape());
-      if (need_b) db = Tensor<T>::empty(n.inputs[bi]->value.shape());
+      if (need_w) dw = Tensor<T>::empty(n.input_value(wi).shape());
+      if (need_b) db = Tensor<T>::empty(n.input_value(bi).shape());
       grouped_norm_backward_affine(g, xv, mean.data(), rstd.data(), need_w ? dw.data() : nullptr,
                                    need_b ? db.data() : nullptr, v);
       if (need_w) ops::detail::send(n, wi, std::move(dw));
@@ -368,8 +368,8 @@ Var<T> batch_norm(const Var<T>& x, Tensor<T>* running_mean, Tensor<T>* running_v
   if (bias) inputs.push_back(*bias);
   return autograd::record(std::move(y), "batch_norm", inputs, [v, wi, bi, training, mean, rstd](autograd::Node<T>& n) {
     const T* g = n.grad.data();
-    const T* xv = n.inputs[0]->value.data();
-    const T* w = wi >= 0 ? n.inputs[wi]->value.data() : nullptr;
+    const T* xv = n.input_value(0).data();
+    const T* w = wi >= 0 ? n.input_value(wi).data() : nullptr;
     const bool need_x = n.input_needs_grad(0);
     const bool need_w = wi >= 0 && n.input_needs_grad(wi), need_b = bi >= 0 && n.input_needs_grad(bi);
     Tensor<T> dx, dw, db;

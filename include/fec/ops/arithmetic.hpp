@@ -35,9 +35,9 @@ Var<T> mul(const Var<T>& a, const Var<T>& b) {
       kernels::zip(a.value(), b.value(), std::multiplies<T>{}, "mul()"), "mul", {&a, &b},
       [](autograd::Node<T>& n) {
         if (n.input_needs_grad(0))
-          ops::detail::send(n, 0, kernels::zip(n.grad, n.inputs[1]->value, std::multiplies<T>{}, "mul()"));
+          ops::detail::send(n, 0, kernels::zip(n.grad, n.input_value(1), std::multiplies<T>{}, "mul()"));
         if (n.input_needs_grad(1))
-          ops::detail::send(n, 1, kernels::zip(n.grad, n.inputs[0]->value, std::multiplies<T>{}, "mul()"));
+          ops::detail::send(n, 1, kernels::zip(n.grad, n.input_value(0), std::multiplies<T>{}, "mul()"));
       });
 }
 
@@ -46,11 +46,11 @@ Var<T> div(const Var<T>& a, const Var<T>& b) {
   return autograd::record(
       kernels::zip(a.value(), b.value(), std::divides<T>{}, "div()"), "div", {&a, &b},
       [](autograd::Node<T>& n) {
-        const Tensor<T>& bv = n.inputs[1]->value;
+        const Tensor<T>& bv = n.input_value(1);
         if (n.input_needs_grad(0))
           ops::detail::send(n, 0, kernels::zip(n.grad, bv, std::divides<T>{}, "div()"));
         if (n.input_needs_grad(1)) {  // d(a/b)/db = -out / b
-          Tensor<T> q = kernels::zip(n.value, bv, std::divides<T>{}, "div()");
+          Tensor<T> q = kernels::zip(n.output_value(), bv, std::divides<T>{}, "div()");
           ops::detail::send(n, 1, kernels::zip(n.grad, q, [](T g, T v) { return -g * v; }, "div()"));
         }
       });
@@ -90,8 +90,8 @@ template <std::floating_point T>
 Var<T> rdiv(std::type_identity_t<T> s, const Var<T>& a) {
   return autograd::record(kernels::map(a.value(), [s](T x) { return s / x; }), "rdiv_scalar", {&a},
                           [](autograd::Node<T>& n) {
-                            const Tensor<T>& x = n.inputs[0]->value;
-                            ops::detail::send(n, 0, ops::detail::map3(n.grad, n.value, x,
+                            const Tensor<T>& x = n.input_value(0);
+                            ops::detail::send(n, 0, ops::detail::map3(n.grad, n.output_value(), x,
                                                 [](T g, T y, T xv) { return -g * y / xv; }));
                           });
 }
@@ -101,7 +101,7 @@ template <std::floating_point T>
 Var<T> pow(const Var<T>& a, std::type_identity_t<T> p) {
   return autograd::record(kernels::map(a.value(), [p](T x) { return std::pow(x, p); }), "pow_scalar",
                           {&a}, [p](autograd::Node<T>& n) {
-                            ops::detail::send(n, 0, kernels::zip(n.grad, n.inputs[0]->value,
+                            ops::detail::send(n, 0, kernels::zip(n.grad, n.input_value(0),
                                 [p](T g, T x) { return p == T(0) ? T(0) : g * p * std::pow(x, p - 1); },
                                 "pow()"));
                           });
@@ -113,8 +113,8 @@ Var<T> pow(const Var<T>& a, const Var<T>& b) {
   return autograd::record(
       kernels::zip(a.value(), b.value(), [](T x, T y) { return std::pow(x, y); }, "pow()"), "pow", {&a, &b},
       [](autograd::Node<T>& n) {
-        const Tensor<T>& av = n.inputs[0]->value;
-        const Tensor<T>& bv = n.inputs[1]->value;
+        const Tensor<T>& av = n.input_value(0);
+        const Tensor<T>& bv = n.input_value(1);
         if (n.input_needs_grad(0)) {
           Tensor<T> d = kernels::zip(av, bv, [](T x, T y) { return y == T(0) ? T(0) : y * std::pow(x, y - 1); },
                                      "pow()");
@@ -122,7 +122,7 @@ Var<T> pow(const Var<T>& a, const Var<T>& b) {
         }
         if (n.input_needs_grad(1)) {
           Tensor<T> la = kernels::map(av, [](T x) { return std::log(x); });
-          Tensor<T> d = kernels::zip(n.value, la, std::multiplies<T>{}, "pow()");
+          Tensor<T> d = kernels::zip(n.output_value(), la, std::multiplies<T>{}, "pow()");
           ops::detail::send(n, 1, kernels::zip(n.grad, d, std::multiplies<T>{}, "pow()"));
         }
       });

@@ -73,8 +73,8 @@ Var<T> matmul(const Var<T>& a, const Var<T>& b) {
   }
   Tensor<T> c = ops::detail::batched_matmul(a.value(), false, b.value(), false, "matmul()");
   return autograd::record(std::move(c), "matmul", {&a, &b}, [](autograd::Node<T>& n) {
-    const Tensor<T>& av = n.inputs[0]->value;
-    const Tensor<T>& bv = n.inputs[1]->value;
+    const Tensor<T>& av = n.input_value(0);
+    const Tensor<T>& bv = n.input_value(1);
     if (n.input_needs_grad(0))
       ops::detail::send(n, 0, ops::detail::batched_matmul(n.grad, false, bv, true, "matmul() backward"));
     if (n.input_needs_grad(1)) {
@@ -114,16 +114,16 @@ Var<T> linear(const Var<T>& x, const Var<T>& weight, const Var<T>* bias = nullpt
   auto rule = [rows, in, out](autograd::Node<T>& n) {
     const T* g = n.grad.data();
     if (n.input_needs_grad(0)) {  // dx = dy W
-      Tensor<T> gx = Tensor<T>::empty(n.inputs[0]->value.shape());
-      kernels::gemm(false, false, rows, in, out, T(1), g, out, n.inputs[1]->value.data(), in, T(0), gx.data(), in);
+      Tensor<T> gx = Tensor<T>::empty(n.input_value(0).shape());
+      kernels::gemm(false, false, rows, in, out, T(1), g, out, n.input_value(1).data(), in, T(0), gx.data(), in);
       ops::detail::send(n, 0, std::move(gx));
     }
     if (n.input_needs_grad(1)) {  // dW = dy^T x
       Tensor<T> gw = Tensor<T>::empty({out, in});
-      kernels::gemm(true, false, out, in, rows, T(1), g, out, n.inputs[0]->value.data(), in, T(0), gw.data(), in);
+      kernels::gemm(true, false, out, in, rows, T(1), g, out, n.input_value(0).data(), in, T(0), gw.data(), in);
       ops::detail::send(n, 1, std::move(gw));
     }
-    if (n.inputs.size() > 2 && n.input_needs_grad(2)) {  // db = sum over rows of dy
+    if (n.num_inputs() > 2 && n.input_needs_grad(2)) {  // db = sum over rows of dy
       Tensor<T> gb = Tensor<T>::zeros({out});
       for (index_t r = 0; r < rows; ++r)
         for (index_t j = 0; j < out; ++j) gb[j] += g[r * out + j];

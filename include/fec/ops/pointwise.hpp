@@ -18,7 +18,7 @@ namespace ops::detail {
 template <std::floating_point T, class F, class DF>
 Var<T> pointwise(const Var<T>& a, const char* op, F f, DF df) {
   return autograd::record(kernels::map(a.value(), f), op, {&a}, [df](autograd::Node<T>& n) {
-    send(n, 0, map3(n.grad, n.inputs[0]->value, n.value, [&df](T g, T x, T y) { return g * df(x, y); }));
+    send(n, 0, map3(n.grad, n.input_value(0), n.output_value(), [&df](T g, T x, T y) { return g * df(x, y); }));
   });
 }
 

@@ -15,7 +15,7 @@ namespace fec {
 template <std::floating_point T>
 Var<T> reshape(const Var<T>& x, Shape shape) {
   return autograd::record(x.value().reshape(std::move(shape)), "reshape", {&x}, [](autograd::Node<T>& n) {
-    ops::detail::send(n, 0, n.grad.reshape(n.inputs[0]->value.shape()));
+    ops::detail::send(n, 0, n.grad.reshape(n.input_value(0).shape()));
   });
 }
 
@@ -90,7 +90,7 @@ Var<T> slice(const Var<T>& x, index_t dim, index_t start, index_t end, index_t s
   const index_t s = clip(start), e = std::max(clip(end), s);
   return autograd::record(kernels::slice(x.value(), d, s, e, step), "slice", {&x},
                           [d, s, step](autograd::Node<T>& n) {
-                            Tensor<T> g = Tensor<T>::zeros(n.inputs[0]->value.shape());
+                            Tensor<T> g = Tensor<T>::zeros(n.input_value(0).shape());
                             kernels::slice_scatter_add(g, n.grad, d, s, step);
                             ops::detail::send(n, 0, std::move(g));
                           });
@@ -118,7 +118,7 @@ Var<T> index_select(const Var<T>& x, index_t dim, std::vector<index_t> indices) 
   }
   return autograd::record(kernels::index_select(x.value(), d, indices), "index_select", {&x},
                           [d, indices](autograd::Node<T>& n) {
-                            Tensor<T> g = Tensor<T>::zeros(n.inputs[0]->value.shape());
+                            Tensor<T> g = Tensor<T>::zeros(n.input_value(0).shape());
                             kernels::index_add(g, d, indices, n.grad);
                             ops::detail::send(n, 0, std::move(g));
                           });
@@ -140,8 +140,8 @@ Var<T> concat(const std::vector<Var<T>>& xs, index_t dim) {
   }
   return autograd::record(kernels::concat(values, d), "concat", xs, [d](autograd::Node<T>& n) {
     index_t pos = 0;
-    for (std::size_t i = 0; i < n.inputs.size(); ++i) {
-      const index_t len = n.inputs[i]->value.shape()[d];
+    for (std::size_t i = 0; i < n.num_inputs(); ++i) {
+      const index_t len = n.input_value(i).shape()[d];
       if (n.input_needs_grad(i)) ops::detail::send(n, i, kernels::slice(n.grad, d, pos, pos + len, 1));
       pos += len;
     }

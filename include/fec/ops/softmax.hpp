@@ -67,7 +67,7 @@ Var<T> softmax(const Var<T>& x, index_t dim) {
   const index_t d = normalize_dim(dim, x.dim(), "softmax()");
   return autograd::record(ops::detail::softmax_forward(x.value(), d, false), "softmax", {&x},
                           [d](autograd::Node<T>& n) {
-                            ops::detail::send(n, 0, ops::detail::softmax_backward(n.grad, n.value, d, false));
+                            ops::detail::send(n, 0, ops::detail::softmax_backward(n.grad, n.output_value(), d, false));
                           });
 }
 
@@ -76,7 +76,7 @@ Var<T> log_softmax(const Var<T>& x, index_t dim) {
   const index_t d = normalize_dim(dim, x.dim(), "log_softmax()");
   return autograd::record(ops::detail::softmax_forward(x.value(), d, true), "log_softmax", {&x},
                           [d](autograd::Node<T>& n) {
-                            ops::detail::send(n, 0, ops::detail::softmax_backward(n.grad, n.value, d, true));
+                            ops::detail::send(n, 0, ops::detail::softmax_backward(n.grad, n.output_value(), d, true));
                           });
 }
 
