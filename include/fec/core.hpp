@@ -7,6 +7,8 @@
 #include "fec/core/shape.hpp"
 #include "fec/core/tensor.hpp"
 #include "fec/autograd/var.hpp"
+#include "fec/autograd/checkpoint.hpp"
+#include "fec/core/allocator.hpp"
 #include "fec/ops/arithmetic.hpp"
 #include "fec/ops/linalg.hpp"
 #include "fec/ops/loss.hpp"

@@ -20,9 +20,9 @@ Var<double> leaf(Shape s, Vec v) { return fec::param(Tensor<double>::from(std::m
 TEST(Autograd, GradientsAccumulateAcrossBackwardCalls) {
   Var<double> x = leaf({3}, {1, 2, 3});
   const Var<double> y = fec::sum(fec::square(x));
-  y.backward();
+  y.backward(/*retain_graph=*/true);
   EXPECT_EQ(x.grad().to_vector(), (Vec{2, 4, 6}));
-  y.backward();  // the graph stays usable; .grad adds up like PyTorch's
+  y.backward();  // retained, so the graph is still usable; .grad adds up like PyTorch's
   EXPECT_EQ(x.grad().to_vector(), (Vec{4, 8, 12}));
   fec::sum(x * 10.0).backward();  // a different graph into the same leaf
   EXPECT_EQ(x.grad().to_vector(), (Vec{14, 18, 22}));
@@ -43,7 +43,7 @@ TEST(Autograd, AccumulatedGradientDoesNotAliasGraphBuffers) {
   Var<double> z = leaf({2}, {0, 0});
   const Var<double> v = fec::reshape(z, {2, 1});
   const Tensor<double> seed = Tensor<double>::from({2, 1}, {1, 5});
-  v.backward(seed);
+  v.backward(seed, /*retain_graph=*/true);
   v.backward(seed);
   EXPECT_EQ(z.grad().to_vector(), (Vec{2, 10}));
   EXPECT_EQ(seed.to_vector(), (Vec{1, 5}));
@@ -132,14 +132,14 @@ TEST(Autograd, GradWithRespectToInputsLeavesParameterGradsAlone) {
   fec::sum(w).backward();  // give W a gradient to watch
   const Tensor<double> w_grad_before = w.grad().clone();
   const Var<double> q = fec::sum(fec::matmul(w, a));
-  const auto grads = fec::grad(q, {a});
+  const auto grads = fec::grad(q, {a}, {}, /*retain_graph=*/true);
   ASSERT_EQ(grads.size(), 1u);
   EXPECT_EQ(grads[0].to_vector(), (Vec{5, 7, 9}));
   EXPECT_TRUE(fec::bitwise_equal(w.grad(), w_grad_before));
   EXPECT_FALSE(a.grad().defined());
   // Several wrt at once, in order, with a Var the output does not depend on getting zeros.
   Var<double> unrelated = leaf({2}, {1, 1});
-  const auto g2 = fec::grad(q, {w, a, unrelated});
+  const auto g2 = fec::grad(q, {w, a, unrelated}, {}, /*retain_graph=*/true);
   EXPECT_EQ(g2[0].to_vector(), (Vec{0.5, -1, 2, 0.5, -1, 2}));
   EXPECT_EQ(g2[1].to_vector(), (Vec{5, 7, 9}));
   EXPECT_EQ(g2[2].to_vector(), (Vec{0, 0}));
@@ -171,7 +171,7 @@ TEST(Autograd, GradErrors) {
   const Var<double> c(Tensor<double>::ones({2}));
   EXPECT_TRUE(throws_with<fec::ValueError>([&] { fec::grad(fec::sum(y), {c}); }, {"grad()", "require"}));
   // A failed grad() leaves the engine usable.
-  EXPECT_EQ(fec::grad(fec::sum(y), {x})[0].to_vector(), (Vec{2, 2}));
+  EXPECT_EQ(fec::grad(fec::sum(y), {x}, {}, /*retain_graph=*/true)[0].to_vector(), (Vec{2, 2}));
   fec::sum(y).backward();
   EXPECT_EQ(x.grad().to_vector(), (Vec{2, 2}));
 }

@@ -65,21 +65,7 @@ void check_case(M& m, const Fixture& f, const std::string& c, double rtol) {
   check_case(m, f, c, rtol, [](M& mod, const Var<float>& x) { return mod.forward(x); });
 }
 
-/// Expects `body` to throw E whose message contains every piece of `parts`.
-template <class E, class Body>
-::testing::AssertionResult throws_with(Body body, const std::vector<std::string>& parts) {
-  try {
-    body();
-  } catch (const E& e) {
-    const std::string what = e.what();
-    for (const auto& p : parts)
-      if (what.find(p) == std::string::npos)
-        return ::testing::AssertionFailure() << "message \"" << what << "\" lacks \"" << p << "\"";
-    return ::testing::AssertionSuccess();
-  } catch (const std::exception& e) {
-    return ::testing::AssertionFailure() << "threw another type: " << e.what();
-  }
-  return ::testing::AssertionFailure() << "did not throw";
-}
+/// The shared error assertion (tests/support/expect_error.hpp), under the name the layer tests use.
+using fec::testing::throws_with;
 
 }  // namespace fec::testing::layers

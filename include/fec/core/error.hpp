@@ -69,11 +69,3 @@ template <class ErrorType = Error, class... Args>
       ::fec::fail<ErrorType>(__VA_ARGS__);                \
     }                                                     \
   } while (false)
-
-/// Debug-only assertion for internal invariants (never for user input).
-#ifdef NDEBUG
-#define FEC_ASSERT(cond) ((void)0)
-#else
-#include <cassert>
-#define FEC_ASSERT(cond) assert(cond)
-#endif

@@ -1,8 +1,15 @@
 // fec/core/shape.hpp: shapes, element counts, strides and NumPy broadcasting rules.
+//
+// Shape keeps its sizes inline (no heap), so making a tensor, reshaping it or computing
+// broadcast strides never allocates: the no-grad inference path relies on that.
 #pragma once
 
+#include <algorithm>
+#include <compare>
 #include <cstdint>
 #include <initializer_list>
+#include <iterator>
+#include <span>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -14,8 +21,117 @@ namespace fec {
 /// Index and size type of every tensor dimension (signed, like PyTorch's int64).
 using index_t = std::int64_t;
 
-/// A tensor shape: one size per dimension, outermost first. Rank 0 is a scalar.
-using Shape = std::vector<index_t>;
+/// A tensor shape: one size per dimension, outermost first; rank 0 is a scalar. A
+/// std::vector-like sequence with inline storage for up to kMaxRank dimensions.
+class Shape {
+ public:
+  static constexpr std::size_t kMaxRank = 8;
+  using value_type = index_t;
+  using size_type = std::size_t;
+  using difference_type = std::ptrdiff_t;
+  using reference = index_t&;
+  using const_reference = const index_t&;
+  using pointer = index_t*;
+  using const_pointer = const index_t*;
+  using iterator = index_t*;
+  using const_iterator = const index_t*;
+  using reverse_iterator = std::reverse_iterator<iterator>;
+  using const_reverse_iterator = std::reverse_iterator<const_iterator>;
+
+  constexpr Shape() = default;
+  Shape(std::initializer_list<index_t> dims) { assign(dims.begin(), dims.end()); }
+  explicit Shape(size_type rank, index_t value = 0) {
+    check_rank(rank);
+    rank_ = rank;
+    std::fill_n(dims_, rank, value);
+  }
+  template <std::input_iterator It>
+  Shape(It first, It last) {
+    assign(first, last);
+  }
+  Shape(std::span<const index_t> dims) { assign(dims.begin(), dims.end()); }  // NOLINT: a span is a shape
+  Shape(const std::vector<index_t>& dims) { assign(dims.begin(), dims.end()); }  // NOLINT: so is a vector
+
+  template <std::input_iterator It>
+  void assign(It first, It last) {
+    rank_ = 0;
+    for (; first != last; ++first) push_back(static_cast<index_t>(*first));
+  }
+
+  size_type size() const { return rank_; }
+  bool empty() const { return rank_ == 0; }
+  static constexpr size_type max_size() { return kMaxRank; }
+  index_t* data() { return dims_; }
+  const index_t* data() const { return dims_; }
+  iterator begin() { return dims_; }
+  iterator end() { return dims_ + rank_; }
+  const_iterator begin() const { return dims_; }
+  const_iterator end() const { return dims_ + rank_; }
+  const_iterator cbegin() const { return dims_; }
+  const_iterator cend() const { return dims_ + rank_; }
+  reverse_iterator rbegin() { return reverse_iterator(end()); }
+  reverse_iterator rend() { return reverse_iterator(begin()); }
+  const_reverse_iterator rbegin() const { return const_reverse_iterator(end()); }
+  const_reverse_iterator rend() const { return const_reverse_iterator(begin()); }
+  index_t& operator[](size_type i) { return dims_[i]; }
+  const index_t& operator[](size_type i) const { return dims_[i]; }
+  index_t& front() { return dims_[0]; }
+  const index_t& front() const { return dims_[0]; }
+  index_t& back() { return dims_[rank_ - 1]; }
+  const index_t& back() const { return dims_[rank_ - 1]; }
+  std::vector<index_t> to_vector() const { return {begin(), end()}; }
+  operator std::vector<index_t>() const { return to_vector(); }  // NOLINT: interop with index lists
+
+  void clear() { rank_ = 0; }
+  void push_back(index_t v) {
+    check_rank(rank_ + 1);
+    dims_[rank_++] = v;
+  }
+  void pop_back() { --rank_; }
+  void resize(size_type rank, index_t value = 0) {
+    check_rank(rank);
+    for (size_type i = rank_; i < rank; ++i) dims_[i] = value;
+    rank_ = rank;
+  }
+  void reserve(size_type rank) const { check_rank(rank); }
+  iterator insert(const_iterator pos, index_t v) {
+    const size_type at = static_cast<size_type>(pos - dims_);
+    check_rank(rank_ + 1);
+    std::copy_backward(dims_ + at, dims_ + rank_, dims_ + rank_ + 1);
+    dims_[at] = v;
+    ++rank_;
+    return dims_ + at;
+  }
+  template <std::input_iterator It>
+  iterator insert(const_iterator pos, It first, It last) {
+    size_type at = static_cast<size_type>(pos - dims_);
+    const size_type start = at;
+    for (; first != last; ++first) insert(dims_ + at++, static_cast<index_t>(*first));
+    return dims_ + start;
+  }
+  iterator erase(const_iterator pos) { return erase(pos, pos + 1); }
+  iterator erase(const_iterator first, const_iterator last) {
+    const size_type a = static_cast<size_type>(first - dims_), b = static_cast<size_type>(last - dims_);
+    std::copy(dims_ + b, dims_ + rank_, dims_ + a);
+    rank_ -= b - a;
+    return dims_ + a;
+  }
+
+  friend bool operator==(const Shape& a, const Shape& b) {
+    return std::equal(a.begin(), a.end(), b.begin(), b.end());
+  }
+  friend std::strong_ordering operator<=>(const Shape& a, const Shape& b) {
+    return std::lexicographical_compare_three_way(a.begin(), a.end(), b.begin(), b.end());
+  }
+
+ private:
+  static void check_rank(size_type rank) {
+    FEC_CHECK(rank <= kMaxRank, ShapeError, "Shape: rank ", rank, " exceeds the supported maximum of ",
+              kMaxRank, " dimensions");
+  }
+  index_t dims_[kMaxRank] = {};
+  size_type rank_ = 0;
+};
 
 /// "[2, 3, 4]"; a scalar prints as "[]".
 inline std::string to_string(const Shape& shape) {

@@ -7,6 +7,8 @@
 #pragma once
 
 #include <algorithm>
+#include <atomic>
+#include <cstdint>
 #include <concepts>
 #include <cstring>
 #include <initializer_list>
@@ -24,14 +26,23 @@ namespace fec {
 
 namespace detail {
 
-/// An aligned buffer of `size` elements from the caching allocator.
+/// A fresh value for a storage version counter: unique across all storages, so a version
+/// saved by an autograd node also tells a replaced storage from the one it saw.
+inline std::uint64_t next_version() {
+  static std::atomic<std::uint64_t> counter{0};
+  return counter.fetch_add(1, std::memory_order_relaxed) + 1;
+}
+
+/// An aligned buffer of `size` elements from the caching allocator, with the version
+/// counter of its contents (bumped by every in-place write; autograd checks it).
 template <std::floating_point T>
 class Storage {
  public:
   explicit Storage(index_t size)
       : size_(size),
         data_(size > 0 ? static_cast<T*>(allocate_buffer(sizeof(T) * static_cast<std::size_t>(size)))
-                       : nullptr) {}
+                       : nullptr),
+        version_(next_version()) {}
   Storage(const Storage&) = delete;
   Storage& operator=(const Storage&) = delete;
   ~Storage() {
@@ -39,10 +50,13 @@ class Storage {
   }
   T* data() const { return data_; }
   index_t size() const { return size_; }
+  std::uint64_t version() const { return version_.load(std::memory_order_relaxed); }
+  void bump_version() { version_.store(next_version(), std::memory_order_relaxed); }
 
  private:
   index_t size_;
   T* data_;
+  std::atomic<std::uint64_t> version_;
 };
 
 }  // namespace detail
@@ -59,9 +73,9 @@ class Tensor {
   static Tensor empty(Shape shape) {
     check_valid_shape(shape, "Tensor::empty()");
     Tensor t;
-    t.numel_ = fec::numel(shape);
+    t.numel_ = checked_numel(shape, "Tensor::empty()");
     t.shape_ = std::move(shape);
-    t.storage_ = std::make_shared<detail::Storage<T>>(t.numel_);
+    t.storage_ = std::allocate_shared<detail::Storage<T>>(detail::PoolAllocator<detail::Storage<T>>{}, t.numel_);
     return t;
   }
   static Tensor full(Shape shape, T value) {
@@ -194,12 +208,28 @@ class Tensor {
   }
   /// Copies another tensor's values in place; shapes must be equal.
   void copy_(const Tensor& other) {
+    require_defined("Tensor::copy_()");
     FEC_CHECK(other.shape_ == shape_, ShapeError, "Tensor::copy_(): shape ", to_string(other.shape_),
               " does not match ", to_string(shape_));
+    mark_modified();
     if (other.data() != data()) std::memmove(data(), other.data(), sizeof(T) * numel_);
   }
-  void fill_(T value) { std::fill_n(data(), numel_, value); }
+  void fill_(T value) {
+    mark_modified();
+    std::fill_n(data(), numel_, value);
+  }
   void zero_() { fill_(T(0)); }
+
+  /// The version of the contents (shared with every view of the same storage). Autograd
+  /// saves it when an op records its inputs and refuses a backward rule that would read a
+  /// value written since; 0 for an undefined tensor.
+  std::uint64_t version() const { return storage_ ? storage_->version() : 0; }
+  /// Records an in-place write. copy_(), fill_(), zero_(), the in-place tensor operators,
+  /// optimizer steps, Polyak updates and load_state_dict() call it; code that writes
+  /// through data() into a tensor that may be saved by a graph must call it too.
+  void mark_modified() {
+    if (storage_) storage_->bump_version();
+  }
 
   /// True when both handles refer to the same buffer (views included).
   bool shares_storage_with(const Tensor& other) const {

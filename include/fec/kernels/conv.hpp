@@ -66,7 +66,10 @@ void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, 
   const index_t R = output_rows(g), rb = rows_per_block<T>(g);
   const bool direct = g.is_pointwise();
   detail::for_each_batch_chunk(g.batch, detail::batch_chunks(g.batch), [&](index_t, index_t n0, index_t n1) {
-    Tensor<T> ws = direct ? Tensor<T>() : Tensor<T>::empty({g.in_channels * g.kernel_volume() * rb * OW});
+    // The column block lives in this thread's scratch: reused across calls, no race for cached buffers.
+    T* ws = direct ? nullptr
+                   : fec::detail::thread_scratch<T>(fec::detail::ScratchSlot::ConvColumns,
+                                                    static_cast<std::size_t>(g.in_channels * g.kernel_volume() * rb * OW));
     for (index_t n = n0; n < n1; ++n) {
       T* yn = y + n * ys;
       if (bias)
@@ -76,8 +79,8 @@ void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, 
         const T* col = x + n * xs;  // direct: the sample is the [C_in, P] matrix
         index_t ldb = P;
         if (!direct) {
-          vol2col(g, col, ws.data(), r0, r1);
-          col = ws.data();
+          vol2col(g, col, ws, r0, r1);
+          col = ws;
           ldb = cols;
         }
         for (index_t grp = 0; grp < g.groups; ++grp)

@@ -12,6 +12,10 @@
 
 #include <Eigen/Core>
 
+#include <cstdlib>
+#include <new>
+
+#include "fec/core/allocator.hpp"
 #include "fec/core/parallel.hpp"
 #include "fec/core/shape.hpp"
 
@@ -31,6 +35,43 @@ inline void keep_eigen_single_threaded() {
   (void)once;
 }
 
+/// Eigen's blocking sizes for one product, with the packing buffers supplied by fec.
+template <class T>
+class Level3Blocking : public Eigen::internal::level3_blocking<T, T> {
+ public:
+  Level3Blocking(index_t rows, index_t cols, index_t depth) {
+    this->m_mc = rows;
+    this->m_nc = cols;
+    this->m_kc = depth;
+    Eigen::internal::computeProductBlockingSizes<T, T, 1>(this->m_kc, this->m_mc, this->m_nc, Eigen::Index{1});
+  }
+  std::size_t size_a() const { return static_cast<std::size_t>(this->m_mc * this->m_kc); }
+  std::size_t size_b() const { return static_cast<std::size_t>(this->m_kc * this->m_nc); }
+  void set_buffers(T* a, T* b) {
+    this->m_blockA = a;
+    this->m_blockB = b;
+  }
+};
+
+/// C (row-major, M x N) += alpha op(A) op(B), through Eigen's packed GEBP kernel. Row-major C
+/// is column-major C^T = op(B)^T op(A)^T: B is the left operand, A the right one.
+template <class T, bool TransA, bool TransB>
+void gebp_product(index_t m, index_t n, index_t k, T alpha, const T* a, index_t lda, const T* b, index_t ldb, T* c,
+                  index_t ldc) {
+  using Eigen::internal::general_matrix_matrix_product;
+  constexpr int lhs_order = TransB ? Eigen::RowMajor : Eigen::ColMajor;
+  constexpr int rhs_order = TransA ? Eigen::RowMajor : Eigen::ColMajor;
+  Level3Blocking<T> blocking(n, m, k);
+  // Per-thread packing buffers, grown once and reused (Eigen alone packs on the heap for
+  // products over 128 KiB, on every call).
+  T* buffer = fec::detail::thread_scratch<T>(fec::detail::ScratchSlot::GemmPacking,
+                                             blocking.size_a() + blocking.size_b() + 16);
+  const std::size_t a_elems = (blocking.size_a() + 15) / 16 * 16;  // keep blockB 64-byte aligned
+  blocking.set_buffers(buffer, buffer + a_elems);
+  general_matrix_matrix_product<Eigen::Index, T, lhs_order, false, T, rhs_order, false, Eigen::ColMajor, 1>::run(
+      n, m, k, b, ldb, a, lda, c, 1, ldc, alpha, blocking, nullptr);
+}
+
 template <class T>
 void gemm_block(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, T alpha, const T* a, index_t lda,
                 const T* b, index_t ldb, T beta, T* c, index_t ldc) {
@@ -38,23 +79,28 @@ void gemm_block(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, T a
   using CMap = Eigen::Map<const Mat, Eigen::Unaligned, Eigen::OuterStride<>>;
   using MMap = Eigen::Map<Mat, Eigen::Unaligned, Eigen::OuterStride<>>;
   MMap cm(c, m, n, Eigen::OuterStride<>(ldc));
-  if (k == 0) {
-    if (beta == T(0)) cm.setZero();
-    else cm *= beta;
-    return;
-  }
-  // Stored shapes: A is (M x K), or (K x M) when transposed; likewise B.
+  if (beta == T(0))
+    cm.setZero();
+  else if (beta != T(1))
+    cm *= beta;
+  if (k == 0) return;
   CMap am(a, trans_a ? k : m, trans_a ? m : k, Eigen::OuterStride<>(lda));
   CMap bm(b, trans_b ? n : k, trans_b ? k : n, Eigen::OuterStride<>(ldb));
   auto product = [&](const auto& lhs, const auto& rhs) {
-    if (beta == T(0)) {
-      if (alpha == T(1)) cm.noalias() = lhs * rhs;
-      else cm.noalias() = alpha * (lhs * rhs);
-    } else {
-      if (beta != T(1)) cm *= beta;
+    if (k + m + n < 20)  // tiny: coefficient-wise, as Eigen itself does below this size
+      cm.noalias() += alpha * lhs.lazyProduct(rhs);
+    else if (alpha == T(1))  // a row or a column of C: Eigen's matrix-vector kernels
+      cm.noalias() += lhs * rhs;  // (a scaled operand would be evaluated into a heap temporary)
+    else
       cm.noalias() += alpha * (lhs * rhs);
-    }
   };
+  if (m > 1 && n > 1 && k + m + n >= 20) {  // matrix-matrix: packed kernel with fec's workspace
+    if (!trans_a && !trans_b) gebp_product<T, false, false>(m, n, k, alpha, a, lda, b, ldb, c, ldc);
+    else if (trans_a && !trans_b) gebp_product<T, true, false>(m, n, k, alpha, a, lda, b, ldb, c, ldc);
+    else if (!trans_a && trans_b) gebp_product<T, false, true>(m, n, k, alpha, a, lda, b, ldb, c, ldc);
+    else gebp_product<T, true, true>(m, n, k, alpha, a, lda, b, ldb, c, ldc);
+    return;
+  }
   if (!trans_a && !trans_b) product(am, bm);
   else if (trans_a && !trans_b) product(am.transpose(), bm);
   else if (!trans_a && trans_b) product(am, bm.transpose());

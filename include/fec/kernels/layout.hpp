@@ -118,11 +118,12 @@ void index_add(Tensor<T>& into, index_t dim, const std::vector<index_t>& indices
 }
 
 /// Concatenation along `dim`; all other sizes must agree (checked by the caller).
-template <std::floating_point T>
-Tensor<T> concat(const std::vector<const Tensor<T>*>& xs, index_t dim) {
-  Shape shape = xs.front()->shape();
+/// `get(x)` maps an element of `xs` to its tensor.
+template <std::floating_point T, class Range, class Get>
+Tensor<T> concat(const Range& xs, index_t dim, Get get) {
+  Shape shape = get(*xs.begin()).shape();
   shape[dim] = 0;
-  for (const auto* x : xs) shape[dim] += x->shape()[dim];
+  for (const auto& x : xs) shape[dim] += get(x).shape()[dim];
   Tensor<T> out = Tensor<T>::empty(shape);
   index_t outer = 1, inner = 1;
   for (index_t d = 0; d < dim; ++d) outer *= shape[d];
@@ -130,13 +131,19 @@ Tensor<T> concat(const std::vector<const Tensor<T>*>& xs, index_t dim) {
   const index_t total = shape[dim];
   for (index_t o = 0; o < outer; ++o) {
     index_t pos = 0;
-    for (const auto* x : xs) {
-      const index_t n = x->shape()[dim];
-      std::copy_n(x->data() + o * n * inner, n * inner, out.data() + (o * total + pos) * inner);
+    for (const auto& x : xs) {
+      const Tensor<T>& t = get(x);
+      const index_t n = t.shape()[dim];
+      std::copy_n(t.data() + o * n * inner, n * inner, out.data() + (o * total + pos) * inner);
       pos += n;
     }
   }
   return out;
+}
+
+template <std::floating_point T>
+Tensor<T> concat(const std::vector<const Tensor<T>*>& xs, index_t dim) {
+  return concat<T>(xs, dim, [](const Tensor<T>* t) -> const Tensor<T>& { return *t; });
 }
 
 }  // namespace fec::kernels

@@ -220,15 +220,24 @@ inline index_t adaptive_end(index_t i, index_t bins, index_t len) { return ((i +
 namespace detail {
 
 /// Bin ranges per dimension, computed once per call (not per plane).
+/// The bounds of every adaptive bin, computed once per call (not per plane). Kept inline for
+/// up to kInline bins per dimension, so a pooling call allocates nothing; beyond that each
+/// bound is computed when asked.
 struct AdaptiveBins {
-  std::array<std::vector<index_t>, 3> lo, hi;
-  explicit AdaptiveBins(const PoolGeometry& g) {
+  static constexpr index_t kInline = 64;
+  explicit AdaptiveBins(const PoolGeometry& g) : g_(g) {
     for (int d = 0; d < 3; ++d)
-      for (index_t o = 0; o < g.out[d]; ++o) {
-        lo[d].push_back(adaptive_start(o, g.out[d], g.in[d]));
-        hi[d].push_back(adaptive_end(o, g.out[d], g.in[d]));
+      for (index_t o = 0; o < std::min(g.out[d], kInline); ++o) {
+        lo_[d][o] = adaptive_start(o, g.out[d], g.in[d]);
+        hi_[d][o] = adaptive_end(o, g.out[d], g.in[d]);
       }
   }
+  index_t lo(int d, index_t o) const { return o < kInline ? lo_[d][o] : adaptive_start(o, g_.out[d], g_.in[d]); }
+  index_t hi(int d, index_t o) const { return o < kInline ? hi_[d][o] : adaptive_end(o, g_.out[d], g_.in[d]); }
+
+ private:
+  const PoolGeometry& g_;
+  std::array<std::array<index_t, kInline>, 3> lo_{}, hi_{};
 };
 
 /// Calls f(o, lo, hi) for every adaptive bin of g (g.out are the bin counts).
@@ -238,8 +247,8 @@ void for_each_adaptive_bin(const PoolGeometry& g, const AdaptiveBins& bins, F&& 
   for (index_t a = 0; a < g.out[0]; ++a)
     for (index_t b = 0; b < g.out[1]; ++b)
       for (index_t c = 0; c < g.out[2]; ++c, ++o) {
-        const std::array<index_t, 3> lo{bins.lo[0][a], bins.lo[1][b], bins.lo[2][c]};
-        const std::array<index_t, 3> hi{bins.hi[0][a], bins.hi[1][b], bins.hi[2][c]};
+        const std::array<index_t, 3> lo{bins.lo(0, a), bins.lo(1, b), bins.lo(2, c)};
+        const std::array<index_t, 3> hi{bins.hi(0, a), bins.hi(1, b), bins.hi(2, c)};
         f(o, lo, hi);
       }
 }

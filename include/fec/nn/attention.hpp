@@ -182,9 +182,9 @@ std::pair<Var<T>, Tensor<T>> attention_with_probs(const Var<T>& q, const Var<T>&
     const T* pp = probs.data();
     const bool nq = n.input_needs_grad(0), nk = n.input_needs_grad(1), nv = n.input_needs_grad(2);
     Tensor<T> dq, dk, dv;
-    if (nq) dq = Tensor<T>::empty(n.input_value(0).shape());
-    if (nk) dk = Tensor<T>::empty(n.input_value(1).shape());
-    if (nv) dv = Tensor<T>::empty(n.input_value(2).shape());
+    if (nq) dq = Tensor<T>::empty(n.input_shape(0));
+    if (nk) dk = Tensor<T>::empty(n.input_shape(1));
+    if (nv) dv = Tensor<T>::empty(n.input_shape(2));
     parallel_for(0, nb, 1, [&](index_t lo, index_t hi) {
       std::vector<T> ds(static_cast<std::size_t>(l * s));
       for (index_t b = lo; b < hi; ++b) {
@@ -318,7 +318,7 @@ class MultiheadAttention : public Module {
       return permute(reshape(x, {n, len, h, dh}), {0, 2, 1, 3});
     };
     Var<T> q, k, v;
-    if (query.node() == key.node() && key.node() == value.node()) {  // self-attention: one projection GEMM
+    if (query.same_as(key) && key.same_as(value)) {  // self-attention: one projection GEMM
       const Var<T> qkv = linear(q_in, in_proj_weight_.var(), b_in);  // (N, L, 3E)
       const Var<T> split = permute(reshape(qkv, {n, l, 3, h, dh}), {2, 0, 3, 1, 4});  // (3, N, H, L, dh)
       q = select(split, 0, 0);

@@ -36,8 +36,15 @@ class AnyModule : public Module {
   AnyModule(M&& m)  // NOLINT: implicit, so Sequential(Linear(...), ReLU(), ...) reads naturally
       : impl_(std::make_unique<Model<std::remove_cvref_t<M>>>(std::forward<M>(m))) {}
   AnyModule(const AnyModule& other) : Module(other), impl_(other.impl_ ? other.impl_->clone() : nullptr) {}
+  /// Holding the same module type: copy-assigns the held module (its parameters keep their
+  /// leaves, as Parameter's assignment does); otherwise takes a deep copy.
   AnyModule& operator=(const AnyModule& other) {
-    if (this != &other) *this = AnyModule(other);
+    if (this == &other) return *this;
+    Module::operator=(other);
+    if (impl_ && other.impl_ && impl_->type() == other.impl_->type())
+      impl_->assign(*other.impl_);
+    else
+      impl_ = other.impl_ ? other.impl_->clone() : nullptr;
     return *this;
   }
   AnyModule(AnyModule&&) noexcept = default;
@@ -77,6 +84,7 @@ class AnyModule : public Module {
   struct Concept {
     virtual ~Concept() = default;
     virtual std::unique_ptr<Concept> clone() const = 0;
+    virtual void assign(const Concept& other) = 0;  // same type (checked by the caller)
     virtual Var<T> forward(const Var<T>& x) = 0;
     virtual void visit(Visitor<T>& v) = 0;
     virtual const std::type_info& type() const = 0;
@@ -85,6 +93,7 @@ class AnyModule : public Module {
   struct Model final : Concept {
     explicit Model(M m) : module(std::move(m)) {}
     std::unique_ptr<Concept> clone() const override { return std::make_unique<Model>(module); }
+    void assign(const Concept& other) override { module = static_cast<const Model&>(other).module; }
     Var<T> forward(const Var<T>& x) override { return module.forward(x); }
     // root() reports the held module to the visitor at the current prefix (so train/eval
     // reach its flag) and walks its state, adding no name of its own.

@@ -47,7 +47,7 @@ Var<T> embedding(const std::vector<index_t>& indices, const Shape& index_shape, 
   });
   return autograd::record(std::move(y), "embedding", {&weight},
                           [indices, dim, padding_idx](autograd::Node<T>& n) {
-                            Tensor<T> gw = Tensor<T>::zeros(n.input_value(0).shape());
+                            Tensor<T> gw = Tensor<T>::zeros(n.input_shape(0));
                             const T* g = n.grad.data();
                             T* pg = gw.data();
                             // Serial in index order: repeated indices add up in a fixed order.

@@ -42,9 +42,9 @@ Var<T> film(const Var<T>& x, const Var<T>& gamma, const Var<T>& beta) {
     const index_t rows = node.input_value(1).numel();
     const bool need_x = node.input_needs_grad(0), need_g = node.input_needs_grad(1), need_b = node.input_needs_grad(2);
     Tensor<T> dx, dg, db;
-    if (need_x) dx = Tensor<T>::empty(node.input_value(0).shape());
-    if (need_g) dg = Tensor<T>::empty(node.input_value(1).shape());
-    if (need_b) db = Tensor<T>::empty(node.input_value(2).shape());
+    if (need_x) dx = Tensor<T>::empty(node.input_shape(0));
+    if (need_g) dg = Tensor<T>::empty(node.input_shape(1));
+    if (need_b) db = Tensor<T>::empty(node.input_shape(2));
     parallel_for(0, rows, std::max<index_t>(1, 8192 / std::max<index_t>(s, 1)), [&](index_t lo, index_t hi) {
       for (index_t r = lo; r < hi; ++r) {
         const T* gr = g + r * s;

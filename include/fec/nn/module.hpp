@@ -31,17 +31,27 @@
 
 namespace fec::nn {
 
-/// A trainable tensor owned by a module. Copies are deep (new storage, new graph leaf);
-/// moves keep the same leaf, so optimizers holding its Var keep working after a move.
+/// A trainable tensor owned by a module: always a graph leaf, so optimizers can hold it.
+/// Copy construction is deep (new storage, new leaf: `auto target = actor;` is a real target
+/// network). Copy assignment writes the values into the existing leaf (shapes must match),
+/// so an optimizer already holding this parameter keeps training the live values; the
+/// leaf keeps its own requires_grad. Moves keep the same leaf.
 template <std::floating_point T>
 class Parameter {
  public:
   Parameter() = default;
-  explicit Parameter(Tensor<T> value, bool requires_grad = true) : var_(std::move(value), requires_grad) {}
+  explicit Parameter(Tensor<T> value, bool requires_grad = true) : var_(Var<T>::leaf(std::move(value), requires_grad)) {}
   Parameter(const Parameter& other)
-      : var_(other.defined() ? Var<T>(other.value().clone(), other.var_.requires_grad()) : Var<T>()) {}
+      : var_(other.defined() ? Var<T>::leaf(other.value().clone(), other.var_.requires_grad()) : Var<T>()) {}
   Parameter& operator=(const Parameter& other) {
-    if (this != &other) *this = Parameter(other);
+    if (this == &other) return *this;
+    if (!defined() || !other.defined()) {
+      *this = Parameter(other);  // nothing to write into (or nothing to write): take a new leaf
+      return *this;
+    }
+    FEC_CHECK(other.shape() == shape(), ShapeError, "Parameter::operator=(): cannot copy values of shape ",
+              to_string(other.shape()), " into a parameter of shape ", to_string(shape()));
+    var_.mutable_value().copy_(other.value());
     return *this;
   }
   Parameter(Parameter&&) noexcept = default;
@@ -78,7 +88,11 @@ class Buffer {
 
   bool defined() const { return value_.defined(); }
   const Tensor<T>& value() const { return value_; }
-  Tensor<T>& mutable_value() { return value_; }
+  /// Mutable access; counts as an in-place write (bumps the value's version).
+  Tensor<T>& mutable_value() {
+    value_.mark_modified();
+    return value_;
+  }
   const Shape& shape() const { return value_.shape(); }
 
  private:
@@ -175,7 +189,11 @@ struct Ignore {
 template <std::floating_point T, class M>
 std::vector<std::pair<std::string, Var<T>>> named_parameters(const M& m) {
   std::vector<std::pair<std::string, Var<T>>> out;
-  detail::walk<T>(m, [&](const std::string& n, Parameter<T>& p) { out.emplace_back(n, p.var()); },
+  detail::walk<T>(m,
+                  [&](const std::string& n, Parameter<T>& p) {
+                    if (p.var().node()->name.empty()) p.var().node()->name = n;  // for backward's error messages
+                    out.emplace_back(n, p.var());
+                  },
                   detail::Ignore{}, detail::Ignore{});
   return out;
 }
@@ -184,8 +202,12 @@ std::vector<std::pair<std::string, Var<T>>> named_parameters(const M& m) {
 template <std::floating_point T, class M>
 std::vector<Var<T>> parameters(const M& m) {
   std::vector<Var<T>> out;
-  detail::walk<T>(m, [&](const std::string&, Parameter<T>& p) { out.push_back(p.var()); }, detail::Ignore{},
-                  detail::Ignore{});
+  detail::walk<T>(m,
+                  [&](const std::string& n, Parameter<T>& p) {
+                    if (p.var().node()->name.empty()) p.var().node()->name = n;
+                    out.push_back(p.var());
+                  },
+                  detail::Ignore{}, detail::Ignore{});
   return out;
 }
 
@@ -303,6 +325,40 @@ LoadReport load_state_dict(M& m, const StateDict<T>& dict, bool strict = true) {
     fail<ValueError>("load_state_dict(): the state dict does not fit the module:", report.to_string());
   for (auto& [dst, src] : copies) dst->copy_(*src);
   return report;
+}
+
+/// Copies every parameter and buffer value of `src` into `dst` in place (same names and
+/// shapes, checked first: on a mismatch nothing is copied). The leaves of `dst` stay the
+/// same, so optimizers holding them keep working: loading a BC policy into an actor that is
+/// already being optimized. In-place writes bump the versions (a pending backward through
+/// the old values refuses to run).
+template <std::floating_point T, class M, class N>
+void copy_from(M& dst, const N& src) {
+  std::vector<std::pair<std::string, Tensor<T>*>> to;
+  std::vector<std::pair<std::string, const Tensor<T>*>> from;
+  detail::walk<T>(dst, [&](const std::string& n, Parameter<T>& p) { to.emplace_back(n, &p.var().mutable_value()); },
+                  [&](const std::string& n, Buffer<T>& b) { to.emplace_back(n, &b.mutable_value()); },
+                  detail::Ignore{});
+  detail::walk<T>(src, [&](const std::string& n, Parameter<T>& p) { from.emplace_back(n, &p.value()); },
+                  [&](const std::string& n, Buffer<T>& b) { from.emplace_back(n, &b.value()); }, detail::Ignore{});
+  FEC_CHECK(to.size() == from.size(), ValueError, "nn::copy_from(): the destination has ", to.size(),
+            " parameters and buffers, the source ", from.size());
+  for (std::size_t i = 0; i < to.size(); ++i)
+    FEC_CHECK(to[i].first == from[i].first && to[i].second->shape() == from[i].second->shape(), ShapeError,
+              "nn::copy_from(): entry ", i, " differs: destination '", to[i].first, "' ",
+              to_string(to[i].second->shape()), ", source '", from[i].first, "' ",
+              to_string(from[i].second->shape()));
+  for (std::size_t i = 0; i < to.size(); ++i) to[i].second->copy_(*from[i].second);
+}
+
+/// A deep copy whose parameters do not require gradients: a target network (TD3, EMA).
+/// Update it with optim::polyak_update() or nn::copy_from(); it never enters a graph
+/// that backward() differentiates through its weights.
+template <std::floating_point T, class M>
+M frozen_copy(const M& m) {
+  M copy(m);
+  for (auto& p : parameters<T>(copy)) p.set_requires_grad(false);
+  return copy;
 }
 
 /// A deep copy (the same as copying; spelled out for readability at call sites).

@@ -20,6 +20,9 @@
 // on the thread count.
 #pragma once
 
+#include <array>
+#include <span>
+
 #include <cmath>
 #include <optional>
 #include <vector>
@@ -210,12 +213,13 @@ Var<T> grouped_norm(const Var<T>& x, const Var<T>* weight, const Var<T>* bias, c
   Tensor<T> mean = Tensor<T>::empty({v.rows()}), rstd = Tensor<T>::empty({v.rows()});
   grouped_norm_forward(x.value().data(), weight ? weight->value().data() : nullptr,
                        bias ? bias->value().data() : nullptr, y.data(), mean.data(), rstd.data(), v, eps);
-  std::vector<Var<T>> inputs{x};
-  const int wi = weight ? static_cast<int>(inputs.size()) : -1;
-  if (weight) inputs.push_back(*weight);
-  const int bi = bias ? static_cast<int>(inputs.size()) : -1;
-  if (bias) inputs.push_back(*bias);
-  return autograd::record(std::move(y), op, inputs, [v, wi, bi, mean, rstd](autograd::Node<T>& n) {
+  std::array<Var<T>, 3> inputs{x};  // x, then weight and bias when given (no heap: inference path)
+  std::size_t count = 1;
+  const int wi = weight ? static_cast<int>(count) : -1;
+  if (weight) inputs[count++] = *weight;
+  const int bi = bias ? static_cast<int>(count) : -1;
+  if (bias) inputs[count++] = *bias;
+  return autograd::record(std::move(y), op, std::span<const Var<T>>(inputs.data(), count), [v, wi, bi, mean, rstd](autograd::Node<T>& n) {
     const T* g = n.grad.data();
     const T* xv = n.input_value(0).data();
     const T* w = wi >= 0 ? n.input_value(wi).data() : nullptr;
@@ -227,8 +231,8 @@ Var<T> grouped_norm(const Var<T>& x, const Var<T>* weight, const Var<T>* bias, c
     const bool need_w = wi >= 0 && n.input_needs_grad(wi), need_b = bi >= 0 && n.input_needs_grad(bi);
     if (need_w || need_b) {
       Tensor<T> dw, db;
-      if (need_w) dw = Tensor<T>::empty(n.input_value(wi).shape());
-      if (need_b) db = Tensor<T>::empty(n.input_value(bi).shape());
+      if (need_w) dw = Tensor<T>::empty(n.input_shape(wi));
+      if (need_b) db = Tensor<T>::empty(n.input_shape(bi));
       grouped_norm_backward_affine(g, xv, mean.data(), rstd.data(), need_w ? dw.data() : nullptr,
                                    need_b ? db.data() : nullptr, v);
       if (need_w) ops::detail::send(n, wi, std::move(dw));
@@ -361,12 +365,13 @@ Var<T> batch_norm(const Var<T>& x, Tensor<T>* running_mean, Tensor<T>* running_v
     }
   });
 
-  std::vector<Var<T>> inputs{x};
-  const int wi = weight ? static_cast<int>(inputs.size()) : -1;
-  if (weight) inputs.push_back(*weight);
-  const int bi = bias ? static_cast<int>(inputs.size()) : -1;
-  if (bias) inputs.push_back(*bias);
-  return autograd::record(std::move(y), "batch_norm", inputs, [v, wi, bi, training, mean, rstd](autograd::Node<T>& n) {
+  std::array<Var<T>, 3> inputs{x};  // x, then weight and bias when given (no heap: inference path)
+  std::size_t count = 1;
+  const int wi = weight ? static_cast<int>(count) : -1;
+  if (weight) inputs[count++] = *weight;
+  const int bi = bias ? static_cast<int>(count) : -1;
+  if (bias) inputs[count++] = *bias;
+  return autograd::record(std::move(y), "batch_norm", std::span<const Var<T>>(inputs.data(), count), [v, wi, bi, training, mean, rstd](autograd::Node<T>& n) {
     const T* g = n.grad.data();
     const T* xv = n.input_value(0).data();
     const T* w = wi >= 0 ? n.input_value(wi).data() : nullptr;

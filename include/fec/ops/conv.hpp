@@ -154,8 +154,8 @@ Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvP
   kernels::conv_forward(g, x.value().data(), w.value().data(), bias ? bias->value().data() : nullptr, y.data());
   auto rule = [g](autograd::Node<T>& n) {
     const bool need_x = n.input_needs_grad(0), need_w = n.input_needs_grad(1);
-    Tensor<T> dx = need_x ? Tensor<T>::empty(n.input_value(0).shape()) : Tensor<T>();
-    Tensor<T> dw = need_w ? Tensor<T>::empty(n.input_value(1).shape()) : Tensor<T>();
+    Tensor<T> dx = need_x ? Tensor<T>::empty(n.input_shape(0)) : Tensor<T>();
+    Tensor<T> dw = need_w ? Tensor<T>::empty(n.input_shape(1)) : Tensor<T>();
     kernels::conv_backward(g, n.input_value(0).data(), n.input_value(1).data(), n.grad.data(),
                            need_x ? dx.data() : nullptr, need_w ? dw.data() : nullptr);
     if (need_x) send(n, 0, std::move(dx));
@@ -211,12 +211,12 @@ Var<T> conv_transpose_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, c
   if (bias) kernels::add_channel_bias(g.batch, g.in_channels, g.in_plane(), bias->value().data(), y.data());
   auto rule = [g](autograd::Node<T>& n) {
     if (n.input_needs_grad(0)) {
-      Tensor<T> dx = Tensor<T>::empty(n.input_value(0).shape());
+      Tensor<T> dx = Tensor<T>::empty(n.input_shape(0));
       kernels::conv_forward<T>(g, n.grad.data(), n.input_value(1).data(), nullptr, dx.data());
       send(n, 0, std::move(dx));
     }
     if (n.input_needs_grad(1)) {
-      Tensor<T> dw = Tensor<T>::empty(n.input_value(1).shape());
+      Tensor<T> dw = Tensor<T>::empty(n.input_shape(1));
       kernels::conv_backward<T>(g, n.grad.data(), n.input_value(1).data(), n.input_value(0).data(), nullptr,
                                 dw.data());
       send(n, 1, std::move(dw));

@@ -6,14 +6,11 @@
 
 namespace fec::ops::detail {
 
-template <std::floating_point T>
-using Node = autograd::Node<T>;
-
 /// Sends `g` to input i of `n`, summed down to that input's shape (undoing broadcasting).
 template <std::floating_point T>
-void send(Node<T>& n, std::size_t i, Tensor<T> g) {
+void send(autograd::Node<T>& n, std::size_t i, Tensor<T> g) {
   if (!n.input_needs_grad(i)) return;
-  Node<T>& in = *n.inputs[i];
+  autograd::Node<T>& in = n.input(i);
   if (g.shape() != in.value.shape()) g = kernels::sum_to(g, in.value.shape());
   autograd::accumulate(in, std::move(g));
 }

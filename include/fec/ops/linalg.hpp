@@ -114,7 +114,7 @@ Var<T> linear(const Var<T>& x, const Var<T>& weight, const Var<T>* bias = nullpt
   auto rule = [rows, in, out](autograd::Node<T>& n) {
     const T* g = n.grad.data();
     if (n.input_needs_grad(0)) {  // dx = dy W
-      Tensor<T> gx = Tensor<T>::empty(n.input_value(0).shape());
+      Tensor<T> gx = Tensor<T>::empty(n.input_shape(0));
       kernels::gemm(false, false, rows, in, out, T(1), g, out, n.input_value(1).data(), in, T(0), gx.data(), in);
       ops::detail::send(n, 0, std::move(gx));
     }

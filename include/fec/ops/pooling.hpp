@@ -85,7 +85,7 @@ Var<T> max_pool2d_op(const Var<T>& x, const MaxPool2dParams& p, const char* call
   auto argmax = std::make_shared<std::vector<index_t>>(static_cast<std::size_t>(y.numel()));
   kernels::max_pool_forward(g, x.value().data(), y.data(), argmax->data());
   return autograd::record(std::move(y), "max_pool2d", {&x}, [g, argmax](autograd::Node<T>& n) {
-    Tensor<T> dx = Tensor<T>::empty(n.input_value(0).shape());
+    Tensor<T> dx = Tensor<T>::empty(n.input_shape(0));
     kernels::max_pool_backward(g, n.grad.data(), argmax->data(), dx.data());
     send(n, 0, std::move(dx));
   });
@@ -101,7 +101,7 @@ Var<T> avg_pool2d_op(const Var<T>& x, const AvgPool2dParams& p, const char* call
   Tensor<T> y = Tensor<T>::empty(pool_output_shape<2>(x.shape(), g));
   kernels::avg_pool_forward(g, mode, x.value().data(), y.data());
   return autograd::record(std::move(y), "avg_pool2d", {&x}, [g, mode](autograd::Node<T>& n) {
-    Tensor<T> dx = Tensor<T>::empty(n.input_value(0).shape());
+    Tensor<T> dx = Tensor<T>::empty(n.input_shape(0));
     kernels::avg_pool_backward(g, mode, n.grad.data(), dx.data());
     send(n, 0, std::move(dx));
   });
@@ -125,7 +125,7 @@ Var<T> adaptive_avg_pool(const Var<T>& x, const ExpandingArray<D>& output_size, 
   Tensor<T> y = Tensor<T>::empty(pool_output_shape<D>(x.shape(), g));
   kernels::adaptive_avg_pool_forward(g, x.value().data(), y.data());
   return autograd::record(std::move(y), "adaptive_avg_pool", {&x}, [g](autograd::Node<T>& n) {
-    Tensor<T> dx = Tensor<T>::empty(n.input_value(0).shape());
+    Tensor<T> dx = Tensor<T>::empty(n.input_shape(0));
     kernels::adaptive_avg_pool_backward(g, n.grad.data(), dx.data());
     send(n, 0, std::move(dx));
   });

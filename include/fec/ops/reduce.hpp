@@ -55,7 +55,7 @@ Var<T> sum(const Var<T>& x, std::vector<index_t> dims = {}, bool keepdim = false
   const auto d = ops::detail::reduction_dims(x.shape(), std::move(dims), "sum()");
   Tensor<T> r = ops::detail::sum_keepdim(x.value(), d).reshape(ops::detail::reduce_shape(x.shape(), d, keepdim));
   return autograd::record(std::move(r), "sum", {&x}, [d](autograd::Node<T>& n) {
-    const Shape& in = n.input_value(0).shape();
+    const Shape& in = n.input_shape(0);
     ops::detail::send(n, 0, kernels::broadcast_to(n.grad.reshape(ops::detail::reduce_shape(in, d, true)), in));
   });
 }
@@ -71,7 +71,7 @@ Var<T> mean(const Var<T>& x, std::vector<index_t> dims = {}, bool keepdim = fals
   for (auto& v : r.span()) v *= scale;
   r = r.reshape(ops::detail::reduce_shape(x.shape(), d, keepdim));
   return autograd::record(std::move(r), "mean", {&x}, [d, scale](autograd::Node<T>& n) {
-    const Shape& in = n.input_value(0).shape();
+    const Shape& in = n.input_shape(0);
     Tensor<T> g = kernels::map(n.grad, [scale](T v) { return v * scale; });
     ops::detail::send(n, 0, kernels::broadcast_to(g.reshape(ops::detail::reduce_shape(in, d, true)), in));
   });
@@ -91,7 +91,7 @@ Var<T> var(const Var<T>& x, std::vector<index_t> dims = {}, index_t correction =
   for (auto& v : r.span()) v /= denom;
   r = r.reshape(ops::detail::reduce_shape(x.shape(), d, keepdim));
   return autograd::record(std::move(r), "var", {&x}, [d, denom, centered](autograd::Node<T>& n) {
-    const Shape& in = n.input_value(0).shape();
+    const Shape& in = n.input_shape(0);
     const Tensor<T> g = n.grad.reshape(ops::detail::reduce_shape(in, d, true));
     ops::detail::send(n, 0, kernels::zip(centered, g, [denom](T c, T gv) { return T(2) * c * gv / denom; },
                                          "var()"));
@@ -104,7 +104,7 @@ Var<T> max(const Var<T>& x, index_t dim, bool keepdim = false) {
   const index_t dn = normalize_dim(dim, x.dim(), "max()");
   auto [values, arg] = kernels::max_dim(x.value(), dn, keepdim);
   return autograd::record(std::move(values), "max", {&x}, [dn, arg = std::move(arg)](autograd::Node<T>& n) {
-    const Shape& in = n.input_value(0).shape();
+    const Shape& in = n.input_shape(0);
     const auto v = kernels::reduce_view(in, dn);
     Tensor<T> g = Tensor<T>::zeros(in);
     for (index_t o = 0; o < v.outer; ++o)

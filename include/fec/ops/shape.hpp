@@ -3,6 +3,9 @@
 // index_select, concat, stack and broadcast_to.
 #pragma once
 
+#include <initializer_list>
+#include <span>
+
 #include <numeric>
 #include <vector>
 
@@ -15,7 +18,7 @@ namespace fec {
 template <std::floating_point T>
 Var<T> reshape(const Var<T>& x, Shape shape) {
   return autograd::record(x.value().reshape(std::move(shape)), "reshape", {&x}, [](autograd::Node<T>& n) {
-    ops::detail::send(n, 0, n.grad.reshape(n.input_value(0).shape()));
+    ops::detail::send(n, 0, n.grad.reshape(n.input_shape(0)));
   });
 }
 
@@ -90,7 +93,7 @@ Var<T> slice(const Var<T>& x, index_t dim, index_t start, index_t end, index_t s
   const index_t s = clip(start), e = std::max(clip(end), s);
   return autograd::record(kernels::slice(x.value(), d, s, e, step), "slice", {&x},
                           [d, s, step](autograd::Node<T>& n) {
-                            Tensor<T> g = Tensor<T>::zeros(n.input_value(0).shape());
+                            Tensor<T> g = Tensor<T>::zeros(n.input_shape(0));
                             kernels::slice_scatter_add(g, n.grad, d, s, step);
                             ops::detail::send(n, 0, std::move(g));
                           });
@@ -118,47 +121,65 @@ Var<T> index_select(const Var<T>& x, index_t dim, std::vector<index_t> indices) 
   }
   return autograd::record(kernels::index_select(x.value(), d, indices), "index_select", {&x},
                           [d, indices](autograd::Node<T>& n) {
-                            Tensor<T> g = Tensor<T>::zeros(n.input_value(0).shape());
+                            Tensor<T> g = Tensor<T>::zeros(n.input_shape(0));
                             kernels::index_add(g, d, indices, n.grad);
                             ops::detail::send(n, 0, std::move(g));
                           });
 }
 
-/// Joins tensors along `dim`; all other sizes must agree.
+/// Joins tensors along `dim`; all other sizes must agree. Takes a vector, an initializer
+/// list (`concat({a, b}, 1)`, which allocates nothing under NoGradGuard) or any span.
 template <std::floating_point T>
-Var<T> concat(const std::vector<Var<T>>& xs, index_t dim) {
+Var<T> concat(std::span<const Var<T>> xs, index_t dim) {
   FEC_CHECK(!xs.empty(), ValueError, "concat(): needs at least one tensor");
   const Shape& first = xs.front().shape();
   const index_t d = normalize_dim(dim, static_cast<index_t>(first.size()), "concat()");
-  std::vector<const Tensor<T>*> values;
   for (const auto& x : xs) {
     bool ok = x.dim() == static_cast<index_t>(first.size());
     for (index_t k = 0; ok && k < x.dim(); ++k) ok = k == d || x.shape()[k] == first[k];
     FEC_CHECK(ok, ShapeError, "concat(): shapes ", to_string(first), " and ", to_string(x.shape()),
               " differ outside dimension ", dim);
-    values.push_back(&x.value());
   }
-  return autograd::record(kernels::concat(values, d), "concat", xs, [d](autograd::Node<T>& n) {
+  Tensor<T> value = kernels::concat<T>(xs, d, [](const Var<T>& v) -> const Tensor<T>& { return v.value(); });
+  return autograd::record(std::move(value), "concat", xs, [d](autograd::Node<T>& n) {
     index_t pos = 0;
     for (std::size_t i = 0; i < n.num_inputs(); ++i) {
-      const index_t len = n.input_value(i).shape()[d];
+      const index_t len = n.input_shape(i)[d];
       if (n.input_needs_grad(i)) ops::detail::send(n, i, kernels::slice(n.grad, d, pos, pos + len, 1));
       pos += len;
     }
   });
 }
-
-/// Stacks same-shaped tensors along a new dimension `dim`.
 template <std::floating_point T>
-Var<T> stack(const std::vector<Var<T>>& xs, index_t dim) {
+Var<T> concat(const std::vector<Var<T>>& xs, index_t dim) {
+  return concat(std::span<const Var<T>>(xs), dim);
+}
+template <std::floating_point T>
+Var<T> concat(std::initializer_list<Var<T>> xs, index_t dim) {
+  return concat(std::span<const Var<T>>(xs.begin(), xs.size()), dim);
+}
+
+/// Stacks same-shaped tensors along a new dimension `dim` (a vector, an initializer list
+/// or a span).
+template <std::floating_point T>
+Var<T> stack(std::span<const Var<T>> xs, index_t dim) {
   FEC_CHECK(!xs.empty(), ValueError, "stack(): needs at least one tensor");
   std::vector<Var<T>> expanded;
+  expanded.reserve(xs.size());
   for (const auto& x : xs) {
     FEC_CHECK(x.shape() == xs.front().shape(), ShapeError, "stack(): shapes ", to_string(xs.front().shape()),
               " and ", to_string(x.shape()), " differ");
     expanded.push_back(unsqueeze(x, dim));
   }
   return concat(expanded, dim);
+}
+template <std::floating_point T>
+Var<T> stack(const std::vector<Var<T>>& xs, index_t dim) {
+  return stack(std::span<const Var<T>>(xs), dim);
+}
+template <std::floating_point T>
+Var<T> stack(std::initializer_list<Var<T>> xs, index_t dim) {
+  return stack(std::span<const Var<T>>(xs.begin(), xs.size()), dim);
 }
 
 /// Broadcasts to `shape` (a materialised copy); the gradient is summed back.

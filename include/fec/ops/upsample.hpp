@@ -63,7 +63,7 @@ Var<T> upsample_nearest_op(const Var<T>& x, const UpsampleParams& p, const char*
   kernels::upsample_nearest_forward(g, maps, x.value().data(), y.data());
   auto shared = std::make_shared<const kernels::NearestMaps>(std::move(maps));
   return autograd::record(std::move(y), "upsample_nearest", {&x}, [g, shared](autograd::Node<T>& n) {
-    Tensor<T> dx = Tensor<T>::empty(n.input_value(0).shape());
+    Tensor<T> dx = Tensor<T>::empty(n.input_shape(0));
     kernels::upsample_nearest_backward(g, *shared, n.grad.data(), dx.data());
     send(n, 0, std::move(dx));
   });

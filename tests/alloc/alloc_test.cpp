@@ -1,0 +1,188 @@
+// tests/alloc/alloc_test.cpp: inference under NoGradGuard makes zero heap allocations after
+// warm-up (DESIGN.md, "the control loop allocates nothing after warm-up"). This program
+// replaces malloc, calloc, realloc and the aligned variants (operator new calls malloc) with
+// counting wrappers around glibc's, so every allocation of the process is seen: fec's
+// caches, Eigen's workspaces, std containers, OpenMP.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cerrno>
+#include <cstdio>
+#include <cstdlib>
+
+#include "fec/core.hpp"
+#include "fec/encoders/conv_encoder.hpp"
+#include "fec/nn.hpp"
+
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#define FEC_ALLOC_COUNTING 0
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer) || __has_feature(memory_sanitizer)
+#define FEC_ALLOC_COUNTING 0
+#endif
+#endif
+#ifndef FEC_ALLOC_COUNTING
+#define FEC_ALLOC_COUNTING 1
+#endif
+
+#include <execinfo.h>
+#include <unistd.h>
+
+namespace {
+std::atomic<long> g_allocations{0};
+// FEC_ALLOC_TRACE=1 prints a backtrace of each counted allocation (to find a new one).
+std::atomic<bool> g_trace{false};
+thread_local bool t_in_trace = false;
+void note_allocation() {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (g_trace.load(std::memory_order_relaxed) && !t_in_trace) {
+    t_in_trace = true;
+    void* frames[12];
+    const int n = backtrace(frames, 12);
+    backtrace_symbols_fd(frames, n, STDERR_FILENO);
+    (void)!write(STDERR_FILENO, "----\n", 5);
+    t_in_trace = false;
+  }
+}
+}
+
+#if FEC_ALLOC_COUNTING
+extern "C" {
+void* __libc_malloc(std::size_t);
+void* __libc_calloc(std::size_t, std::size_t);
+void* __libc_realloc(void*, std::size_t);
+void* __libc_memalign(std::size_t, std::size_t);
+
+void* malloc(std::size_t n) {
+  note_allocation();
+  return __libc_malloc(n);
+}
+void* calloc(std::size_t n, std::size_t size) {
+  note_allocation();
+  return __libc_calloc(n, size);
+}
+void* realloc(void* p, std::size_t n) {
+  note_allocation();
+  return __libc_realloc(p, n);
+}
+void* aligned_alloc(std::size_t alignment, std::size_t n) {
+  note_allocation();
+  return __libc_memalign(alignment, n);
+}
+void* memalign(std::size_t alignment, std::size_t n) {
+  note_allocation();
+  return __libc_memalign(alignment, n);
+}
+int posix_memalign(void** p, std::size_t alignment, std::size_t n) {
+  note_allocation();
+  *p = __libc_memalign(alignment, n);
+  return *p ? 0 : ENOMEM;
+}
+}
+#endif
+
+namespace fec {
+namespace {
+
+/// Allocations made by f().
+template <class F>
+long allocations_in(F&& f) {
+  static const bool trace = [] {
+    void* warm[2];
+    (void)backtrace(warm, 2);  // loads libgcc's unwinder now, not inside a counted region
+    return std::getenv("FEC_ALLOC_TRACE") != nullptr;
+  }();
+  const long before = g_allocations.load();
+  g_trace = trace;
+  f();
+  g_trace = false;
+  return g_allocations.load() - before;
+}
+
+/// The shape of a policy head: observation features and a goal vector, concatenated, then
+/// Linear -> LayerNorm -> ReLU -> Linear -> LayerNorm -> ReLU -> Linear -> Tanh.
+struct PolicyMlp : nn::Module {
+  nn::Linear<float> fc1, fc2, out;
+  nn::LayerNorm<float> ln1, ln2;
+  PolicyMlp(index_t in, index_t hidden, index_t actions, Generator& gen)
+      : fc1({.in = in, .out = hidden}, gen),
+        fc2({.in = hidden, .out = hidden}, gen),
+        out({.in = hidden, .out = actions}, gen),
+        ln1(hidden),
+        ln2(hidden) {}
+  Var<float> operator()(const Var<float>& obs, const Var<float>& goal) const {
+    const Var<float> h = relu(ln1(fc1(concat({obs, goal}, 1))));
+    return tanh(out(relu(ln2(fc2(h)))));
+  }
+  void visit(nn::Visitor<float>& v) {
+    v.module("fc1", fc1);
+    v.module("fc2", fc2);
+    v.module("out", out);
+    v.module("ln1", ln1);
+    v.module("ln2", ln2);
+  }
+};
+
+void skip_without_counting() {
+  if (!FEC_ALLOC_COUNTING) GTEST_SKIP() << "a sanitizer replaces malloc: allocations cannot be counted here";
+}
+
+TEST(AllocationFree, CountingSeesAllocations) {
+  skip_without_counting();
+  if (IsSkipped()) return;
+  // The counter is live: a vector, a new tensor of a size never seen, and a graph node count.
+  EXPECT_GE(allocations_in([] { std::vector<int> v(1000); }), 1);
+  EXPECT_GE(allocations_in([] { (void)Tensor<float>::empty({12345, 7}); }), 1);
+  Var<float> p = param(Tensor<float>::ones({3}));
+  (void)sum(p * 2.0f);
+  EXPECT_GE(allocations_in([&] { (void)sum(p * 2.0f); }), 1);  // recording: a closure and edges
+}
+
+TEST(AllocationFree, MlpPolicyForwardUnderNoGrad) {
+  skip_without_counting();
+  if (IsSkipped()) return;
+  Generator gen(7);
+  const PolicyMlp policy(48, 256, 7, gen);
+  for (const index_t batch : {index_t{1}, index_t{64}}) {
+    const Var<float> obs(randn<float>({batch, 32}, gen)), goal(randn<float>({batch, 16}, gen));
+    NoGradGuard no_grad;
+    Tensor<float> action;
+    for (int i = 0; i < 3; ++i) action = policy(obs, goal).value();  // warm-up fills the caches
+    const long n = allocations_in([&] {
+      for (int i = 0; i < 100; ++i) action = policy(obs, goal).value();
+    });
+    EXPECT_EQ(n, 0) << "batch " << batch << ": heap allocations in 100 policy forwards";
+    std::printf("MLP policy forward (48 -> 256 -> 256 -> 7, LayerNorm, concat), batch %ld: %ld heap allocations "
+                "in 100 forwards after warm-up\n",
+                static_cast<long>(batch), n);
+    EXPECT_EQ(action.shape(), (Shape{batch, 7}));
+  }
+}
+
+TEST(AllocationFree, ConvEncoderForwardUnderNoGrad) {
+  skip_without_counting();
+  if (IsSkipped()) return;
+  Generator gen(8);
+  encoders::ConvEncoder<float> enc({}, gen);
+  nn::eval<float>(enc);
+  const Var<float> frames(rand_uniform<float>({4, 3, 64, 64}, gen, 0.0f, 1.0f));
+  NoGradGuard no_grad;
+  Tensor<float> e;
+  for (int i = 0; i < 3; ++i) e = enc(frames).value();
+  const long n = allocations_in([&] {
+    for (int i = 0; i < 20; ++i) e = enc(frames).value();
+  });
+  EXPECT_EQ(n, 0) << "heap allocations in 20 ConvEncoder forwards";
+  std::printf("ConvEncoder forward, 4 frames 64x64: %ld heap allocations in 20 forwards after warm-up\n", n);
+}
+
+TEST(AllocationFree, NoNodeIsCreatedUnderNoGrad) {
+  Var<float> w = param(Tensor<float>::ones({4, 4}));
+  NoGradGuard no_grad;
+  const Var<float> y = relu(matmul(w, w) + 1.0f);
+  EXPECT_EQ(y.node(), nullptr);
+  EXPECT_FALSE(y.requires_grad());
+}
+
+}  // namespace
+}  // namespace fec
