@@ -35,10 +35,10 @@ void BM_Kitchen_Step(benchmark::State& state) {
   env.reset(seed);
   std::size_t k = 0;
   for (auto _ : state) {
-    auto r = env.step(actions[k]);
+    const auto& r = env.step(actions[k]);
     benchmark::DoNotOptimize(r.observation.state.joints.drawer);
     if (++k == actions.size()) k = 0;
-    if (r.done) env.reset(++seed);
+    if (r.done()) env.reset(++seed);
   }
   state.SetItemsProcessed(state.iterations());
   state.SetLabel(std::string(task_name(task)));
@@ -82,10 +82,10 @@ void BM_Kitchen_StepRendered64(benchmark::State& state) {
   env.reset(seed);
   std::size_t k = 0;
   for (auto _ : state) {
-    auto r = env.step(actions[k]);
+    const auto& r = env.step(actions[k]);
     benchmark::DoNotOptimize(r.observation.rgb.rgb.data());
     if (++k == actions.size()) k = 0;
-    if (r.done) env.reset(++seed);
+    if (r.done()) env.reset(++seed);
   }
   state.SetItemsProcessed(state.iterations());
 }

@@ -1,5 +1,7 @@
 // Tests of kitchen/env.hpp and fec/rl/env.hpp: the Environment concept, determinism, the step
-// limit, success/timeout/invalid flags, and bad input that changes nothing.
+// limit, gymnasium's terminated/truncated and the success/timeout/invalid info, action bounds,
+// the observation reused in place, and bad input that changes nothing. (The allocation count of
+// rendered steps is env_alloc_test.cpp, its own program.)
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -16,6 +18,44 @@ using fec::kitchen::test::same_state;
 static_assert(fec::rl::Environment<KitchenEnv>);
 
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
+
+// Minimal environments for the concept: one returning by value (as Pendulum-v1 would), one
+// whose bounds are an array returned by value (a span made from it would dangle).
+struct ByValueEnv {
+  using Observation = std::array<double, 3>;
+  Observation reset(std::uint64_t) { return {}; }
+  fec::rl::StepResult<Observation> step(std::span<const double>) { return {}; }
+  std::size_t action_dim() const { return 1; }
+  std::span<const double> action_low() const { return low_; }
+  const std::array<double, 1>& action_high() const { return high_; }
+  std::array<double, 1> low_{-2.0}, high_{2.0};
+};
+struct TemporaryBoundsEnv : ByValueEnv {
+  std::array<double, 1> action_low() const { return low_; }
+};
+struct NoBoundsEnv {
+  using Observation = int;
+  Observation reset(std::uint64_t) { return 0; }
+  fec::rl::StepResult<Observation> step(std::span<const double>) { return {}; }
+  std::size_t action_dim() const { return 1; }
+};
+static_assert(fec::rl::Environment<ByValueEnv>);
+static_assert(!fec::rl::Environment<TemporaryBoundsEnv>);
+static_assert(!fec::rl::Environment<NoBoundsEnv>);
+
+TEST(StepResult, DoneIsTerminatedOrTruncated) {
+  fec::rl::StepResult<int> r;
+  EXPECT_FALSE(r.done());
+  r.truncated = true;
+  EXPECT_TRUE(r.done());
+  r.truncated = false;
+  r.terminated = true;
+  EXPECT_TRUE(r.done());
+  // The info flags alone do not end an episode.
+  fec::rl::StepResult<int> info;
+  info.success = info.timeout = info.invalid = true;
+  EXPECT_FALSE(info.done());
+}
 
 // A fixed pseudo-random action sequence (no hidden state).
 std::array<double, 7> wiggle(int k) {
@@ -39,7 +79,8 @@ TEST(KitchenEnv, SameSeedAndActionsGiveSameStatesAndFrames) {
       ASSERT_EQ(ra.observation.rgb, rb.observation.rgb);
       ASSERT_EQ(ra.observation.robot_free_rgb, rb.observation.robot_free_rgb);
       ASSERT_EQ(ra.observation.gripper_rgb, rb.observation.gripper_rgb);
-      ASSERT_EQ(ra.done, rb.done);
+      ASSERT_EQ(ra.terminated, rb.terminated);
+      ASSERT_EQ(ra.truncated, rb.truncated);
     }
     EXPECT_FALSE(same_state(a.reset(9).state, b.reset(10).state));
   }
@@ -58,7 +99,7 @@ TEST(KitchenEnv, ObservationFramesFollowTheOptions) {
   EXPECT_TRUE(ob.robot_free_rgb.rgb.empty());
 }
 
-TEST(KitchenEnv, TimeoutAfterMaxStepsAndRewardIsLeftToTheRlCode) {
+TEST(KitchenEnv, TimeoutTruncatesAfterMaxStepsAndRewardIsLeftToTheRlCode) {
   KitchenEnv env({.task = "open_drawer"});
   EXPECT_EQ(env.options().max_steps, 200);
   EXPECT_EQ(env.action_dim(), 7u);
@@ -71,14 +112,23 @@ TEST(KitchenEnv, TimeoutAfterMaxStepsAndRewardIsLeftToTheRlCode) {
     ++steps;
     EXPECT_EQ(r.reward, 0.0);
     EXPECT_FALSE(r.success);
-  } while (!r.done);
+    EXPECT_FALSE(r.terminated) << steps;
+    EXPECT_EQ(r.truncated, steps == 200) << steps;
+  } while (!r.done() && steps < 1000);
   EXPECT_EQ(steps, 200);
   EXPECT_TRUE(r.timeout);
+  EXPECT_TRUE(r.truncated);    // a time limit: the next state still has a value (bootstrap)
+  EXPECT_FALSE(r.terminated);
+  EXPECT_TRUE(env.done());
   EXPECT_FALSE(r.invalid);
   EXPECT_EQ(r.observation.step, 200);
   EXPECT_THROW(env.step(idle), fec::Error);  // the episode is over
   env.reset(3);
-  EXPECT_NO_THROW(env.step(idle));
+  const auto& again = env.step(idle);  // a new episode starts with clear flags
+  EXPECT_FALSE(again.truncated);
+  EXPECT_FALSE(again.timeout);
+  EXPECT_FALSE(again.done());
+  EXPECT_EQ(again.observation.step, 1);
 }
 
 TEST(KitchenEnv, InvalidStepEndsTheEpisode) {
@@ -88,9 +138,35 @@ TEST(KitchenEnv, InvalidStepEndsTheEpisode) {
   env.reset_to(s);
   const auto r = env.step(std::array<double, 7>{0, 0, -1, 0, 0, 0, 1});
   EXPECT_TRUE(r.invalid);
-  EXPECT_TRUE(r.done);
+  EXPECT_TRUE(r.terminated);  // a broken step is terminal
+  EXPECT_FALSE(r.truncated);
+  EXPECT_TRUE(r.done());
+  EXPECT_TRUE(env.done());
   EXPECT_FALSE(r.timeout);
   EXPECT_EQ(r.observation.state.ee.position, s.ee.position);
+}
+
+TEST(KitchenEnv, LastStepFlagsFollowGymnasium) {
+  // An invalid step at the limit is terminal and also at the limit (gymnasium's TimeLimit
+  // sets truncated there too); a success at the limit is terminal and not a timeout.
+  SceneState s = sample_initial_state(TaskId::turn_on_led, 0);
+  s.ee.position = Vec3(0.0, 0.2, 0.005);
+  KitchenEnv env({.task = "turn_on_led", .max_steps = 1});
+  env.reset_to(s);
+  const auto& bad = env.step(std::array<double, 7>{0, 0, -1, 0, 0, 0, 1});
+  EXPECT_TRUE(bad.invalid);
+  EXPECT_TRUE(bad.timeout);
+  EXPECT_TRUE(bad.terminated);
+  EXPECT_TRUE(bad.truncated);
+  const Vec3 c = layout::calvin_button_cap(0.0).center();
+  s.ee.position = Vec3(c.x(), c.y(), 0.05);
+  env.reset_to(s);
+  const auto& good = env.step(std::array<double, 7>{0, 0, -1, 0, 0, 0, 1});
+  EXPECT_TRUE(good.success);
+  EXPECT_FALSE(good.timeout);
+  EXPECT_TRUE(good.terminated);
+  EXPECT_FALSE(good.truncated);
+  EXPECT_FALSE(good.invalid);
 }
 
 TEST(KitchenEnv, SuccessEndsTheEpisode) {
@@ -102,7 +178,66 @@ TEST(KitchenEnv, SuccessEndsTheEpisode) {
   const auto r = env.step(std::array<double, 7>{0, 0, -1, 0, 0, 0, 1});  // press 2 cm down
   EXPECT_TRUE(r.observation.state.led);
   EXPECT_TRUE(r.success);
-  EXPECT_TRUE(r.done);
+  EXPECT_TRUE(r.terminated);  // success is a terminal state: no bootstrapping
+  EXPECT_FALSE(r.truncated);
+  EXPECT_TRUE(r.done());
+}
+
+TEST(KitchenEnv, ActionBoundsAreTheClippingLimits) {
+  const KitchenEnv env({.task = "move_slider_left"});
+  ASSERT_EQ(env.action_low().size(), env.action_dim());
+  ASSERT_EQ(env.action_high().size(), env.action_dim());
+  for (std::size_t i = 0; i < env.action_dim(); ++i) {
+    EXPECT_EQ(env.action_low()[i], -1.0) << i;
+    EXPECT_EQ(env.action_high()[i], 1.0) << i;
+  }
+  // Beyond a bound an entry acts as the bound; inside, every value counts.
+  auto after = [&](std::size_t dim, double value) {
+    KitchenEnv e({.task = "move_slider_left"});
+    e.reset(4);
+    std::array<double, 7> a{0, 0, 0, 0, 0, 0, 1};
+    a[dim] = value;
+    return e.step(a).observation.state;
+  };
+  for (std::size_t dim = 0; dim < 6; ++dim) {
+    const double lo = env.action_low()[dim], hi = env.action_high()[dim];
+    EXPECT_TRUE(same_state(after(dim, hi), after(dim, 3.0 * hi))) << dim;
+    EXPECT_TRUE(same_state(after(dim, lo), after(dim, 3.0 * lo))) << dim;
+    EXPECT_FALSE(same_state(after(dim, hi), after(dim, 0.5 * hi))) << dim;
+    EXPECT_FALSE(same_state(after(dim, lo), after(dim, 0.5 * lo))) << dim;
+  }
+  // The gripper entry: the low bound closes the gripper, the high bound opens it.
+  EXPECT_TRUE(after(6, env.action_low()[6]).ee.closed);
+  EXPECT_FALSE(after(6, env.action_high()[6]).ee.closed);
+}
+
+TEST(KitchenEnv, ObservationIsReusedInPlace) {
+  KitchenEnv env({.task = "open_drawer", .render = true, .robot_free = true, .robot_mask = true, .object_ids = true});
+  const KitchenObservation& first = env.reset(2);
+  const KitchenObservation kept = first;  // a copy is independent of later steps
+  const std::uint8_t* frame = first.rgb.rgb.data();
+  const auto& r = env.step(wiggle(0));
+  EXPECT_EQ(&r.observation, &first);              // the same object, updated
+  EXPECT_EQ(r.observation.rgb.rgb.data(), frame);  // rendered into the same buffer
+  EXPECT_EQ(r.observation.step, 1);
+  EXPECT_NE(r.observation.rgb, kept.rgb);  // the arm moved
+  EXPECT_EQ(kept.step, 0);
+  Renderer renderer;
+  const Camera cam = static_camera(SceneKind::calvin, 64, 64);
+  EXPECT_EQ(kept.rgb, renderer.render(kept.state, cam, true));
+  // The observation's extra planes are those of the renderer for the same state.
+  Mask mask;
+  ObjectIdImage ids;
+  const Image rgb = renderer.render(r.observation.state, cam, true, {.robot_mask = &mask, .object_ids = &ids});
+  EXPECT_EQ(r.observation.rgb, rgb);
+  EXPECT_EQ(r.observation.robot_mask, mask);
+  EXPECT_EQ(r.observation.object_ids, ids);
+  EXPECT_EQ(r.observation.robot_mask.width, 64);
+  EXPECT_EQ(r.observation.robot_mask.data.size(), 64u * 64u);
+  // Without the options the planes stay empty.
+  KitchenEnv plain({.task = "open_drawer", .render = true});
+  EXPECT_TRUE(plain.reset(2).robot_mask.data.empty());
+  EXPECT_TRUE(plain.step(wiggle(0)).observation.object_ids.data.empty());
 }
 
 TEST(KitchenEnv, NonFiniteActionIsAnErrorAndChangesNothing) {

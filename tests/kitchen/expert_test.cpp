@@ -26,7 +26,7 @@ Rollout roll(TaskId task, std::uint64_t seed, ExpertOptions opt = {}) {
     const Action a = expert.act(env.state());
     r.actions.push_back(a);
     const auto s = env.step(a);
-    if (s.done) {
+    if (s.done()) {
       r.success = s.success;
       r.invalid = s.invalid;
       r.steps = env.steps();

@@ -1,5 +1,6 @@
 // Tests of kitchen/renderer.hpp and kitchen/image.hpp: sizes, the z-buffer, flat colours,
-// lights visibly on or off, robot-free frames, determinism and PNG strips.
+// lights visibly on or off, robot-free frames, robot masks and object ids, determinism and PNG
+// strips.
 #define STB_IMAGE_WRITE_IMPLEMENTATION
 #define STB_IMAGE_IMPLEMENTATION
 #include <gtest/gtest.h>
@@ -14,6 +15,11 @@
 #include "kitchen_test_util.hpp"
 
 using namespace fec::kitchen;
+
+namespace fec::kitchen {
+// GoogleTest prints object ids by name (found by argument-dependent lookup).
+inline void PrintTo(ObjectId id, std::ostream* os) { *os << object_name(id); }
+}  // namespace fec::kitchen
 
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
@@ -118,6 +124,115 @@ TEST(KitchenRenderer, RobotFreeFrameIsTheSceneWithoutTheArm) {
     EXPECT_EQ(r.render(moved, cam, false), without);
     EXPECT_NE(r.render(moved, cam, true), with);
   }
+}
+
+int count(const Mask& m) { return static_cast<int>(std::count(m.data.begin(), m.data.end(), std::uint8_t{1})); }
+
+TEST(KitchenRenderer, RobotMaskIsExactlyThePixelsTheArmChanges) {
+  int checked = 0;
+  for (Shading shading : {Shading::flat, Shading::lambert})
+    for (TaskId t : {TaskId::open_drawer, TaskId::push_into_drawer, TaskId::robocasa_open_single_door,
+                     TaskId::robocasa_close_drawer})
+      for (std::uint64_t seed : {0u, 1u, 2u}) {
+        Renderer r({.shading = shading});
+        const SceneState s = sample_initial_state(t, seed);
+        const Camera cam = static_camera(s.scene, 64, 48);
+        Mask mask, free_mask;
+        ObjectIdImage ids, free_ids;
+        const Image with = r.render(s, cam, true, {.robot_mask = &mask, .object_ids = &ids});
+        const Image without = r.render(s, cam, false, {.robot_mask = &free_mask, .object_ids = &free_ids});
+        // The extra planes have the camera's size and leave the colour image as it was.
+        ASSERT_EQ(mask.width, 64);
+        ASSERT_EQ(mask.height, 48);
+        ASSERT_EQ(mask.data.size(), 64u * 48u);
+        ASSERT_EQ(ids.data.size(), 64u * 48u);
+        EXPECT_EQ(with, r.render(s, cam, true));
+        // Robot-free: an empty mask, and no pixel names a robot part.
+        EXPECT_EQ(count(free_mask), 0);
+        EXPECT_EQ(std::count_if(free_ids.data.begin(), free_ids.data.end(), is_robot), 0);
+        EXPECT_GT(count(mask), 100) << task_name(t);
+        for (int y = 0; y < cam.height; ++y)
+          for (int x = 0; x < cam.width; ++x) {
+            const bool differs = pixel(with, {x, y}) != pixel(without, {x, y});
+            // The arm changes exactly the pixels where it is the nearest surface...
+            ASSERT_EQ(mask.at(x, y) == 1, differs) << task_name(t) << " seed " << seed << " at " << x << "," << y;
+            // ...whose object id is a robot part; elsewhere the ids are the robot-free ones.
+            ASSERT_EQ(is_robot(ids.at(x, y)), mask.at(x, y) == 1);
+            if (!mask.at(x, y)) {
+              ASSERT_EQ(ids.at(x, y), free_ids.at(x, y));
+            }
+          }
+        ++checked;
+      }
+  EXPECT_EQ(checked, 24);
+}
+
+TEST(KitchenRenderer, ObjectIdsNameTheObjectAtItsProjection) {
+  Renderer r;
+  SceneState s = test::calvin_state(Vec3(-0.45, -0.30, 0.40));  // the arm in a corner
+  s.led = true;
+  const Camera cam = static_camera(SceneKind::calvin, 200, 200);
+  ObjectIdImage ids;
+  r.render(s, cam, true, {.object_ids = &ids});
+  auto id_at = [&](const Vec3& p) { const auto [x, y] = project(cam, p); return ids.at(x, y); };
+  EXPECT_EQ(id_at(layout::calvin_led().center()), ObjectId::led);
+  EXPECT_EQ(id_at(layout::calvin_bulb_center()), ObjectId::lightbulb);
+  EXPECT_EQ(id_at(layout::calvin_button_cap(0.0).center()), ObjectId::button);
+  EXPECT_EQ(id_at(layout::calvin_switch_lever(0.0).center()), ObjectId::light_switch);
+  EXPECT_EQ(id_at(layout::calvin_slider_panel(0.0).center() + Vec3(0.07, 0.0, 0.0)), ObjectId::slider);
+  EXPECT_EQ(id_at(layout::calvin_slider_handle(0.0).center()), ObjectId::slider_handle);
+  EXPECT_EQ(id_at(layout::calvin_drawer_handle(0.0).center()), ObjectId::drawer_handle);
+  EXPECT_EQ(id_at(Vec3(0.0, 0.55, 0.315)), ObjectId::shelf);
+  EXPECT_EQ(id_at(Vec3(0.45, 0.10, 0.0)), ObjectId::table);
+  for (int b = 0; b < s.num_blocks; ++b)
+    EXPECT_EQ(object_name(id_at(s.blocks[b].position)), "block_" + std::string(kBlockNames[b]));
+  EXPECT_EQ(ids.at(0, 0), ObjectId::none);  // the sky above the scene
+  // The arm's palm and elbow: the gripper and the arm.
+  const ArmPose arm = solve_arm(s.scene, s.ee);
+  EXPECT_EQ(id_at(arm.tcp - 0.055 * arm.tool.col(2)), ObjectId::gripper);
+  EXPECT_EQ(id_at(arm.elbow), ObjectId::robot);
+  // The nearer of two blocks on one ray wins, as for the colours; moved aside, the other shows.
+  SceneState z = test::calvin_state(Vec3(0.0, -0.25, 0.4));
+  z.blocks[0].position = Vec3(0.0, 0.10, layout::kBlockHalf);
+  z.blocks[1].position = Vec3(0.0, 0.22, layout::kBlockHalf);
+  const Camera low{Vec3(0.0, -0.30, layout::kBlockHalf), Vec3(0.0, 0.5, layout::kBlockHalf), Vec3::UnitZ(), 40.0, 64, 64};
+  r.render(z, low, false, {.object_ids = &ids});
+  EXPECT_EQ(ids.at(32, 32), ObjectId::block_red);
+  z.blocks[0].position.x() = 0.3;
+  r.render(z, low, false, {.object_ids = &ids});
+  EXPECT_EQ(ids.at(32, 32), ObjectId::block_blue);
+  // RoboCasa: the door, its handle and the counter.
+  SceneState rc = test::robocasa_state(Vec3(0.45, -0.30, 0.25));
+  const Camera rcam = static_camera(SceneKind::robocasa, 200, 200);
+  r.render(rc, rcam, true, {.object_ids = &ids});
+  auto rc_at = [&](const Vec3& p) { const auto [x, y] = project(rcam, p); return ids.at(x, y); };
+  const Vec3 door = layout::robocasa_hinge() + 0.2 * layout::robocasa_door_u(0.0) + Vec3(0, 0, -0.45);
+  EXPECT_EQ(rc_at(door), ObjectId::door);
+  EXPECT_EQ(rc_at(layout::handle_bar(rc, Handle::door).center()), ObjectId::door_handle);
+  EXPECT_EQ(rc_at(layout::robocasa_drawer_handle(0.0).center()), ObjectId::drawer_handle);
+  EXPECT_EQ(rc_at(Vec3(-0.30, 0.45, 0.04)), ObjectId::counter);
+  EXPECT_EQ(object_name(ObjectId::light_switch), "light_switch");
+}
+
+TEST(KitchenRenderer, GripperCameraMaskShowsTheGripper) {
+  Renderer r;
+  const SceneState s = sample_initial_state(TaskId::open_drawer, 0);
+  Mask mask;
+  ObjectIdImage ids;
+  const Image img = r.render(s, gripper_camera(s), true, {.robot_mask = &mask, .object_ids = &ids});
+  EXPECT_EQ(mask.width, 84);
+  EXPECT_GT(count(mask), 50);
+  EXPECT_LT(count(mask), 84 * 84 / 2);
+  int fingers = 0;
+  for (std::size_t i = 0; i < ids.data.size(); ++i) {
+    ASSERT_EQ(is_robot(ids.data[i]), mask.data[i] == 1) << i;
+    fingers += ids.data[i] == ObjectId::gripper;
+  }
+  EXPECT_GT(fingers, 50);
+  const Image free = r.render(s, gripper_camera(s), false);
+  for (int y = 0; y < img.height; ++y)
+    for (int x = 0; x < img.width; ++x)
+      ASSERT_EQ(mask.at(x, y) == 1, pixel(img, {x, y}) != pixel(free, {x, y})) << x << "," << y;
 }
 
 TEST(KitchenRenderer, FramesShowJointStates) {

@@ -69,21 +69,22 @@ inline Episode record_episode(TaskId task, std::uint64_t seed, const RecordOptio
   ep.task = task;
   ep.seed = seed;
   ep.instruction = std::string(env.instruction());
-  auto keep = [&](KitchenObservation&& o, bool success) {
-    ep.frames.push_back(std::move(o.rgb));
-    ep.robot_free_frames.push_back(std::move(o.robot_free_rgb));
-    if (opt.gripper_camera) ep.gripper_frames.push_back(std::move(o.gripper_rgb));
+  // The environment reuses its observation, so the frames kept are copies.
+  auto keep = [&](const KitchenObservation& o, bool success) {
+    ep.frames.push_back(o.rgb);
+    ep.robot_free_frames.push_back(o.robot_free_rgb);
+    if (opt.gripper_camera) ep.gripper_frames.push_back(o.gripper_rgb);
     ep.states.push_back(o.state);
     ep.success.push_back(success ? 1 : 0);
   };
-  KitchenObservation first = env.reset(seed);
+  const KitchenObservation& first = env.reset(seed);
   expert.reset(first.state);
-  keep(std::move(first), false);
+  keep(first, false);
   while (!env.done()) {
     const Action a = expert.act(env.state());
-    auto r = env.step(a);
+    const auto& r = env.step(a);
     ep.actions.push_back(a);
-    keep(std::move(r.observation), r.success);
+    keep(r.observation, r.success);
   }
   return ep;
 }

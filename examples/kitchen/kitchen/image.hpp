@@ -1,4 +1,5 @@
-// kitchen/image.hpp: an RGB frame and PNG output of frame strips (stb_image_write).
+// kitchen/image.hpp: an RGB frame, per-pixel label planes (robot masks, object ids) and PNG
+// output of frame strips (stb_image_write).
 //
 // stb is header-only: exactly one .cpp of a program defines STB_IMAGE_WRITE_IMPLEMENTATION
 // before including this header (the kitchen programs and the kitchen tests do).
@@ -28,6 +29,22 @@ struct Image {
   }
   bool operator==(const Image&) const = default;
 };
+
+/// A row-major plane of one label per pixel: a robot mask (LabelImage<std::uint8_t>, 1 = robot)
+/// or the renderer's object ids (LabelImage<ObjectId>).
+template <class T>
+struct LabelImage {
+  int width = 0;
+  int height = 0;
+  std::vector<T> data;
+
+  T& at(int x, int y) { return data[static_cast<std::size_t>(y) * width + x]; }
+  const T& at(int x, int y) const { return data[static_cast<std::size_t>(y) * width + x]; }
+  bool operator==(const LabelImage&) const = default;
+};
+
+/// 1 where a pixel shows the robot (arm, base or gripper), 0 elsewhere.
+using Mask = LabelImage<std::uint8_t>;
 
 /// Tiles rows of equally sized frames into one image (row r, column c), 2-pixel white gutters.
 /// Shorter rows leave their tail white.

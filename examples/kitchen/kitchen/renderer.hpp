@@ -7,11 +7,17 @@
 // (the base colour) or Lambert per face (ambient + diffuse from one directional light); lit
 // lights (LED, bulb) are emissive. Robot-free mode draws the same scene without the arm: the
 // digital-twin "transparent" frame the paper's inpainting starts from.
+//
+// Besides colour, the z-buffer keeps which object won each pixel, so a render can also give
+// the per-pixel object ids and the robot mask (the pixels whose nearest surface is the arm,
+// its base or the gripper): the masks the video-diffusion metrics (PSNR on robot pixels) need.
 #pragma once
 
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
+#include <string_view>
 #include <vector>
 
 #include <Eigen/Geometry>
@@ -26,6 +32,55 @@ struct Rgb {
 };
 
 enum class Shading { flat, lambert };
+
+/// What a pixel shows: the object whose surface is nearest there. Static mounts belong to the
+/// object they carry (the button's base to `button`, the switch rail to `light_switch`, the
+/// bulb socket to `lightbulb`); `drawer` is the front and tray of either scene's drawer.
+enum class ObjectId : std::uint8_t {
+  none,  ///< nothing drawn: the background
+  floor,
+  table,  ///< CALVIN table top, legs and drawer housing
+  drawer,
+  drawer_handle,
+  shelf,  ///< CALVIN back shelf: body, top, cubby
+  slider,
+  slider_handle,
+  light_switch,
+  lightbulb,
+  button,
+  led,
+  block_red,
+  block_blue,
+  block_pink,
+  cabinet,  ///< RoboCasa cabinet body and the panel under the drawer
+  counter,
+  door,
+  door_handle,
+  robot,    ///< arm: base, links, joints
+  gripper,  ///< wrist-to-palm link, palm, fingers
+};
+
+inline constexpr int kNumObjectIds = static_cast<int>(ObjectId::gripper) + 1;
+
+inline constexpr std::array<std::string_view, kNumObjectIds> kObjectNames = {
+    "none",          "floor",       "table",  "drawer",     "drawer_handle", "shelf", "slider",
+    "slider_handle", "light_switch", "lightbulb", "button", "led",           "block_red",
+    "block_blue",    "block_pink",  "cabinet", "counter",   "door",          "door_handle", "robot",
+    "gripper"};
+
+inline std::string_view object_name(ObjectId id) { return kObjectNames[static_cast<int>(id)]; }
+
+/// Part of the robot (what a robot-free render leaves out).
+inline bool is_robot(ObjectId id) { return id == ObjectId::robot || id == ObjectId::gripper; }
+
+using ObjectIdImage = LabelImage<ObjectId>;
+
+/// Optional per-pixel outputs of a render besides the colour image; each is resized to the
+/// camera and its buffer reused (no allocation once it has the size).
+struct RenderTargets {
+  Mask* robot_mask = nullptr;           ///< 1 where the nearest surface is the robot, else 0
+  ObjectIdImage* object_ids = nullptr;  ///< the object of the nearest surface, per pixel
+};
 
 /// A pinhole camera; `fov_y_deg` is the vertical field of view.
 struct Camera {
@@ -87,15 +142,16 @@ class Renderer {
   Renderer() = default;
   explicit Renderer(Options options) : options_(options) {}
 
-  /// Renders `s` seen by `cam`; with_robot = false gives the robot-free frame.
-  Image render(const SceneState& s, const Camera& cam, bool with_robot = true) {
+  /// Renders `s` seen by `cam`; with_robot = false gives the robot-free frame. `extra` asks
+  /// for the robot mask and object ids of the same render.
+  Image render(const SceneState& s, const Camera& cam, bool with_robot = true, RenderTargets extra = {}) {
     Image out;
-    render_into(s, cam, with_robot, out);
+    render_into(s, cam, with_robot, out, extra);
     return out;
   }
 
   /// As render(), into `out` (its buffer is reused: no allocation once it has the size).
-  void render_into(const SceneState& s, const Camera& cam, bool with_robot, Image& out) {
+  void render_into(const SceneState& s, const Camera& cam, bool with_robot, Image& out, RenderTargets extra = {}) {
     FEC_CHECK(cam.width > 0 && cam.height > 0 && cam.width <= 4096 && cam.height <= 4096, ValueError,
               "Renderer::render(): camera size must be in 1..4096, got ", cam.width, "x", cam.height);
     FEC_CHECK(cam.fov_y_deg > 1.0 && cam.fov_y_deg < 170.0, ValueError,
@@ -107,6 +163,15 @@ class Renderer {
       draw_robocasa(s);
     if (with_robot) draw_robot(s);
     image_ = nullptr;
+    if (extra.object_ids) {
+      resize(*extra.object_ids, cam);
+      std::copy(ids_.begin(), ids_.end(), extra.object_ids->data.begin());
+    }
+    if (extra.robot_mask) {
+      resize(*extra.robot_mask, cam);
+      std::transform(ids_.begin(), ids_.end(), extra.robot_mask->data.begin(),
+                     [](ObjectId id) { return static_cast<std::uint8_t>(is_robot(id)); });
+    }
   }
 
  private:
@@ -115,6 +180,13 @@ class Renderer {
   };
 
   // ---- frame setup ----------------------------------------------------------------------------
+  template <class T>
+  static void resize(LabelImage<T>& plane, const Camera& cam) {
+    plane.width = cam.width;
+    plane.height = cam.height;
+    plane.data.resize(static_cast<std::size_t>(cam.width) * cam.height);
+  }
+
   void begin(const Camera& cam, Image& out) {
     out.width = cam.width;
     out.height = cam.height;
@@ -123,6 +195,7 @@ class Renderer {
     const std::uint8_t sky[3] = {to_byte(palette::kSky.r), to_byte(palette::kSky.g), to_byte(palette::kSky.b)};
     for (std::size_t i = 0; i < n; ++i) std::copy_n(sky, 3, out.rgb.data() + 3 * i);
     depth_.assign(n, 0.0f);
+    ids_.assign(n, ObjectId::none);
     image_ = &out;
     eye_ = cam.eye;
     const Vec3 f = (cam.target - cam.eye).normalized();
@@ -270,10 +343,12 @@ class Renderer {
       float e2 = a2 * px0 + b2 * py + c2;
       float iz = za * px0 + zb * py + zc;
       float* drow = depth_.data() + static_cast<std::size_t>(y) * w;
+      ObjectId* irow = ids_.data() + static_cast<std::size_t>(y) * w;
       std::uint8_t* crow = image_->rgb.data() + 3 * static_cast<std::size_t>(y) * w;
       for (int x = x0; x <= x1; ++x) {
         if (e0 >= 0 && e1 >= 0 && e2 >= 0 && iz > drow[x]) {
           drow[x] = iz;
+          irow[x] = id_;
           crow[3 * x] = rgb[0];
           crow[3 * x + 1] = rgb[1];
           crow[3 * x + 2] = rgb[2];
@@ -287,36 +362,51 @@ class Renderer {
   }
 
   // ---- scenes ----------------------------------------------------------------------------------
-  void draw_floor() { draw_box(box(-3.0, 3.0, -3.0, 3.0, layout::kFloorZ - 0.02, layout::kFloorZ), palette::kFloor); }
+  // Each group of primitives first names its object (id_), which fill() writes next to the depth.
+  void draw_floor() {
+    id_ = ObjectId::floor;
+    draw_box(box(-3.0, 3.0, -3.0, 3.0, layout::kFloorZ - 0.02, layout::kFloorZ), palette::kFloor);
+  }
 
   void draw_calvin(const SceneState& s) {
     using namespace layout;
     namespace pal = palette;
     draw_floor();
+    id_ = ObjectId::table;
     draw_box(calvin_table_top(), pal::kWood);
     for (double x : {-0.57, 0.57})
       for (double y : {0.03, 0.57}) draw_box(box(x - 0.025, x + 0.025, y - 0.025, y + 0.025, kFloorZ, -0.04), pal::kWoodDark);
     draw_box(calvin_drawer_housing(), pal::kWoodDark);
     const double q = s.joints.drawer;
+    id_ = ObjectId::drawer;
     draw_box(calvin_drawer_front(q), pal::kDrawer);
     for (const Aabb& part : calvin_drawer_tray(q)) draw_box(part, pal::kDrawer);
+    id_ = ObjectId::drawer_handle;
     const Aabb handle = calvin_drawer_handle(q);
     draw_box(handle, pal::kHandle);
     for (double x : {handle.lo.x() + 0.01, handle.hi.x() - 0.01})
       draw_box(box(x - 0.006, x + 0.006, handle.hi.y(), -q, -0.131, -0.119), pal::kHandle);
+    id_ = ObjectId::shelf;
     draw_box(calvin_shelf_body(), pal::kWood);
     draw_box(calvin_shelf_top(), pal::kWoodDark);
     draw_box(calvin_shelf_opening(), pal::kCubby);
+    id_ = ObjectId::slider;
     draw_box(calvin_slider_panel(s.joints.slider), pal::kSlider);
+    id_ = ObjectId::slider_handle;
     draw_box(calvin_slider_handle(s.joints.slider), pal::kHandle);
+    id_ = ObjectId::light_switch;
     draw_box(calvin_switch_rail(), pal::kHandle);
     draw_box(calvin_switch_lever(s.joints.light_switch), pal::kSwitch);
+    id_ = ObjectId::lightbulb;
     draw_box(calvin_bulb_socket(), pal::kHandle);
     draw_sphere(calvin_bulb_center(), kBulbRadius, s.lightbulb ? pal::kBulbOn : pal::kBulbOff, s.lightbulb);
+    id_ = ObjectId::button;
     draw_box(calvin_button_base(), pal::kButtonBase);
     draw_box(calvin_button_cap(s.joints.button), pal::kButtonCap);
+    id_ = ObjectId::led;
     draw_box(calvin_led(), s.led ? pal::kLedOn : pal::kLedOff, s.led);
     for (int b = 0; b < s.num_blocks; ++b) {
+      id_ = static_cast<ObjectId>(static_cast<int>(ObjectId::block_red) + b);
       const Vec3& p = s.blocks[b].position;
       draw_box({p.array() - kBlockHalf, p.array() + kBlockHalf}, pal::kBlocks[b]);
     }
@@ -326,12 +416,17 @@ class Renderer {
     using namespace layout;
     namespace pal = palette;
     draw_floor();
+    id_ = ObjectId::cabinet;
     draw_box(robocasa_body(), pal::kCabinet);
+    id_ = ObjectId::counter;
     draw_box(robocasa_counter(), pal::kCounter);
+    id_ = ObjectId::cabinet;
     draw_box(robocasa_left_panel(), pal::kCabinetFront);
     const double q = s.joints.drawer;
+    id_ = ObjectId::drawer;
     draw_box(robocasa_drawer_front(q), pal::kCabinetFront);
     for (const Aabb& part : robocasa_drawer_tray(q)) draw_box(part, pal::kCabinetFront);
+    id_ = ObjectId::drawer_handle;
     draw_box(robocasa_drawer_handle(q), pal::kHandle);
     // The door: an oriented slab hinged at its left edge, with a vertical handle bar.
     const double a = s.joints.door;
@@ -340,7 +435,9 @@ class Renderer {
     rot << u, n, Vec3::UnitZ();
     const double zc = 0.5 * (kDoorZ0 + kDoorZ1);
     const Vec3 center = robocasa_hinge() + 0.5 * kDoorWidth * u + Vec3(0, 0, zc);
+    id_ = ObjectId::door;
     draw_obox(center, rot, Vec3(0.5 * kDoorWidth, 0.5 * kDoorThickness, 0.5 * (kDoorZ1 - kDoorZ0)), pal::kDoor);
+    id_ = ObjectId::door_handle;
     const HandleBar bar = handle_bar(s, Handle::door);
     draw_obox(bar.center(), rot, Vec3(0.01, 0.01, 0.5 * (bar.b - bar.a).norm()), pal::kHandle);
   }
@@ -348,6 +445,7 @@ class Renderer {
   void draw_robot(const SceneState& s) {
     namespace pal = palette;
     const ArmPose p = solve_arm(s.scene, s.ee);
+    id_ = ObjectId::robot;
     draw_box(box(p.base.x() - 0.08, p.base.x() + 0.08, p.base.y() - 0.08, p.base.y() + 0.08, layout::kFloorZ, p.base.z()),
              pal::kRobotJoint);
     draw_link(p.base, p.shoulder, 0.05, pal::kRobot);
@@ -356,6 +454,7 @@ class Renderer {
     draw_sphere(p.elbow, 0.05, pal::kRobotJoint);
     draw_link(p.elbow, p.wrist, 0.035, pal::kRobot);
     draw_sphere(p.wrist, 0.04, pal::kRobotJoint);
+    id_ = ObjectId::gripper;
     const Vec3 fx = p.tool.col(0), d = p.tool.col(2);
     const Vec3 palm = p.tcp - 0.055 * d;
     draw_link(p.wrist, palm, 0.022, pal::kGripper);
@@ -368,6 +467,8 @@ class Renderer {
   Options options_{};
   Image* image_ = nullptr;
   std::vector<float> depth_;
+  std::vector<ObjectId> ids_;   // the object that won each pixel's depth test
+  ObjectId id_ = ObjectId::none;  // the object being drawn
   Eigen::Matrix3d view_ = Eigen::Matrix3d::Identity();
   Vec3 eye_ = Vec3::Zero();
   double focal_ = 1.0, cx_ = 0.0, cy_ = 0.0;

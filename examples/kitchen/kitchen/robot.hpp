@@ -9,6 +9,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <span>
 
@@ -19,6 +20,10 @@
 namespace fec::kitchen {
 
 inline constexpr int kActionDim = 7;
+/// Bounds of the meaningful action: every entry is clipped to them (the gripper entry only
+/// reads its sign).
+inline constexpr std::array<double, kActionDim> kActionLow{-1, -1, -1, -1, -1, -1, -1};
+inline constexpr std::array<double, kActionDim> kActionHigh{1, 1, 1, 1, 1, 1, 1};
 inline constexpr double kPositionStep = 0.02;     ///< metres per action unit
 inline constexpr double kOrientationStep = 0.05;  ///< radians per action unit
 inline constexpr double kGripperSpeed = 0.34;     ///< opening change per step (closes in 3 steps)
