@@ -62,11 +62,11 @@ enum class ObjectId : std::uint8_t {
 
 inline constexpr int kNumObjectIds = static_cast<int>(ObjectId::gripper) + 1;
 
+/// The ids' names, in enum order (object_name()).
 inline constexpr std::array<std::string_view, kNumObjectIds> kObjectNames = {
-    "none",          "floor",       "table",  "drawer",     "drawer_handle", "shelf", "slider",
-    "slider_handle", "light_switch", "lightbulb", "button", "led",           "block_red",
-    "block_blue",    "block_pink",  "cabinet", "counter",   "door",          "door_handle", "robot",
-    "gripper"};
+    "none", "floor", "table", "drawer", "drawer_handle", "shelf", "slider", "slider_handle",
+    "light_switch", "lightbulb", "button", "led", "block_red", "block_blue", "block_pink",
+    "cabinet", "counter", "door", "door_handle", "robot", "gripper"};
 
 inline std::string_view object_name(ObjectId id) { return kObjectNames[static_cast<int>(id)]; }
 
