@@ -143,6 +143,56 @@ TEST(SafetensorsBadInput, HugeDimensionsWithAZeroAreAnEmptyTensor) {
   EXPECT_TRUE(f.read_as<float>("w").empty());
 }
 
+TEST(SafetensorsBadInput, ShapesWhoseNonZeroSizesOverflowInt64AreRefusedEvenWhenEmpty) {
+  // 2^62 x 2 = 2^63 fits u64 (the reference's usize arithmetic accepts it) but not int64:
+  // an empty [2^62, 2, 0] tensor would overflow Shape's strides, so it is refused too.
+  const std::vector<std::pair<std::string, std::size_t>> cases = {
+      {R"({"w":{"dtype":"F32","shape":[4611686018427387904,2,0],"data_offsets":[0,0]}})", 0},
+      {R"({"w":{"dtype":"F32","shape":[0,4611686018427387904,2],"data_offsets":[0,0]}})", 0},
+      {R"({"w":{"dtype":"U8","shape":[3037000500,3037000500,0],"data_offsets":[0,0]}})", 0},
+      {R"({"w":{"dtype":"U8","shape":[4611686018427387904,2],"data_offsets":[0,8]}})", 8},
+      {R"({"w":{"dtype":"U8","shape":[3037000500,3037000500],"data_offsets":[0,8]}})", 8},
+  };
+  for (const auto& [header, data] : cases) {
+    SCOPED_TRACE(header);
+    expect_rejected<ParseError>(raw_file(header, data), {"entry 'w'", "overflows a 64-bit element count"});
+  }
+  // The largest product that fits is fine when a zero makes the entry empty.
+  const auto ok = SafetensorsFile::from_bytes(
+      raw_file(R"({"w":{"dtype":"F64","shape":[9223372036854775807,0],"data_offsets":[0,0]}})", 0));
+  EXPECT_EQ(ok.entry("w").numel(), 0);
+}
+
+TEST(SafetensorsBadInput, DuplicateFieldInsideAnEntry) {
+  // nlohmann would keep the last "shape"; the reference (serde) refuses a duplicate field.
+  expect_rejected<ParseError>(
+      raw_file(R"({"w":{"dtype":"F32","shape":[1],"shape":[2],"data_offsets":[0,8]}})", 8),
+      {"entry 'w'", "field \"shape\" appears twice"});
+  expect_rejected<ParseError>(
+      raw_file(R"({"w":{"dtype":"U8","shape":[1],"data_offsets":[0,1],"dtype":"I8"}})", 1),
+      {"entry 'w'", "field \"dtype\" appears twice"});
+  // An unknown field given twice is as wrong (serde checks every key, known or not).
+  expect_rejected<ParseError>(
+      raw_file(R"({"w":{"dtype":"U8","x":1,"shape":[1],"x":2,"data_offsets":[0,1]}})", 1),
+      {"entry 'w'", "field \"x\" appears twice"});
+  // The same field name in two different entries is fine.
+  const auto f = SafetensorsFile::from_bytes(raw_file(two_entries, 16));
+  EXPECT_EQ(f.size(), 2u);
+}
+
+TEST(SafetensorsBadInput, DuplicateMetadataKey) {
+  expect_rejected<ParseError>(raw_file(R"({"__metadata__":{"format":"pt","format":"np"}})", 0),
+                              {"__metadata__", "'format'", "appears twice"});
+  const auto ok = SafetensorsFile::from_bytes(raw_file(R"({"__metadata__":{"a":"1","b":"1"}})", 0));
+  EXPECT_EQ(ok.metadata().size(), 2u);
+}
+
+TEST(SafetensorsBadInput, ByteOrderMarkBeforeTheJson) {
+  expect_rejected<ParseError>(raw_file("\xEF\xBB\xBF" + two_entries, 16), {"byte-order mark"});
+  // The same header without the mark loads (the mark is the only fault).
+  EXPECT_EQ(SafetensorsFile::from_bytes(raw_file(two_entries, 16)).size(), 2u);
+}
+
 TEST(SafetensorsBadInput, MalformedShapesAndOffsets) {
   const std::vector<std::pair<std::string, std::string>> cases = {
       {R"({"w":{"dtype":"F32","shape":[-1],"data_offsets":[0,4]}})", "shape"},

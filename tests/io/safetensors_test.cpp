@@ -17,6 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "io_test_util.hpp"
+#include "support/expect_error.hpp"
 
 namespace fec::io {
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
@@ -77,7 +78,7 @@ TEST(SafetensorsReader, ParsesReferenceExampleFile) {
   const auto f = SafetensorsFile::from_bytes(bytes);
   ASSERT_EQ(f.size(), 1u);
   EXPECT_EQ(f.entry("test").dtype, Dtype::I32);
-  EXPECT_EQ(f.entry("test").shape, (std::vector<std::int64_t>{2, 2}));
+  EXPECT_EQ(f.entry("test").shape, (Shape{2, 2}));
   EXPECT_EQ(f.read_as<std::int32_t>("test"), (std::vector<std::int32_t>(4, 0)));
   EXPECT_EQ(f.data_offset(), 68u);
 }
@@ -102,7 +103,7 @@ void round_trip_one() {
   const auto f = SafetensorsFile::from_bytes(w.to_bytes(), "roundtrip");
   const auto& e = f.entry("t");
   EXPECT_EQ(e.dtype, dtype_of<T>);
-  EXPECT_EQ(e.shape, (std::vector<std::int64_t>{2, 3}));
+  EXPECT_EQ(e.shape, (Shape{2, 3}));
   EXPECT_EQ(e.byte_size(), 6 * sizeof(T));
   std::vector<T> back(6);
   f.read_into("t", std::span<T>(back));
@@ -254,6 +255,12 @@ TEST(SafetensorsWriter, RejectsBadEntriesWithoutChangingState) {
   // A shape whose byte count overflows 64 bits.
   EXPECT_THROW(w.add("huge", Dtype::F64, {1ll << 40, 1ll << 40}, std::span<const std::byte>()), ShapeError);
   EXPECT_THROW(w.add("huge", {1ll << 40, 1ll << 40}, std::vector<float>{}), ShapeError);
+  // Empty, but its non-zero sizes overflow int64: refused as the reader refuses it.
+  EXPECT_TRUE(fec::testing::throws_with<ShapeError>(
+      [&] { w.add("empty_huge", Dtype::F32, {1ll << 62, 2, 0}, std::span<const std::byte>()); },
+      {"SafetensorsWriter::add()", "'empty_huge'", "overflows a 64-bit element count"}));
+  EXPECT_THROW(w.add_view("empty_huge", {0, 1ll << 62, 4}, std::vector<float>{}), ShapeError);
+  EXPECT_THROW(w.add("neg", {2, -1}, std::vector<float>{}), ValueError);
   EXPECT_EQ(w.size(), 1u);
 }
 
@@ -325,7 +332,7 @@ TEST(Safetensors, ReadsFileLaidOutLikePyTorchSaveFile) {
     SCOPED_TRACE(name);
     const auto& e = f.entry(name);
     EXPECT_EQ(dtype_name(e.dtype), info["dtype"].get<std::string>());
-    EXPECT_EQ(e.shape, info["shape"].get<std::vector<std::int64_t>>());
+    EXPECT_EQ(e.shape, Shape(info["shape"].get<std::vector<std::int64_t>>()));
     // PyTorch's decoding (as double) must match ours exactly, for every dtype.
     EXPECT_EQ(f.read_as<double>(name), info["values"].get<std::vector<double>>());
   }

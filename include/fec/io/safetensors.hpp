@@ -9,9 +9,13 @@
 // (safetensors/src/tensor.rs, SafeTensors::read_metadata and Metadata::validate):
 // N <= 100,000,000; 8 + N within the file; entries sorted by offset must be contiguous
 // from 0 (no gap, no overlap), each span must hold exactly numel * dtype size bytes
-// (overflow-checked), and the last must end exactly at the end of the file. On top of the
-// reference: duplicate names, nesting deeper than a header needs and BOOL bytes other than
-// 0/1 are rejected. Every check runs before any tensor byte is read.
+// (overflow-checked), and the last must end exactly at the end of the file. As the
+// reference's JSON parser (serde) does, a key given twice in any object (a tensor name, a
+// field of an entry, a "__metadata__" key) and a UTF-8 byte-order mark before the JSON are
+// refused. On top of the reference: nesting deeper than a header needs, BOOL bytes other
+// than 0/1, and shapes whose non-zero sizes multiply past 2^63 - 1 (even when a zero size
+// makes the entry empty, e.g. [2^62, 2, 0]: no int64 stride or size of it may overflow)
+// are rejected. Every check runs before any tensor byte is read.
 //
 // Errors: IoError when the file cannot be opened or read or is cut short (shorter than 8
 // bytes, header or data running past the end), ParseError for a header that does not
@@ -51,6 +55,7 @@
 #include <nlohmann/json.hpp>
 
 #include "fec/core/error.hpp"
+#include "fec/core/shape.hpp"
 #include "fec/io/atomic_file.hpp"
 #include "fec/io/dtype.hpp"
 
@@ -59,34 +64,24 @@ namespace fec::io {
 /// The reference's limit on the JSON header length N (bytes).
 inline constexpr std::uint64_t safetensors_max_header_size = 100'000'000;
 
-/// One tensor in a safetensors file. `shape` uses fec::Shape's type (int64 sizes).
+/// One tensor in a safetensors file.
 struct SafetensorsEntry {
   std::string name;
   Dtype dtype = Dtype::F32;
-  std::vector<std::int64_t> shape;
+  Shape shape;
   std::uint64_t begin = 0;  ///< data_offsets[0], relative to the start of the data buffer
   std::uint64_t end = 0;    ///< data_offsets[1]
 
-  /// Element count (1 for a scalar, shape []). A validated entry's count fits: it is at
-  /// most its byte size.
-  std::int64_t numel() const {
-    std::uint64_t n = 1;
-    for (std::int64_t s : shape) n *= static_cast<std::uint64_t>(s);
-    return static_cast<std::int64_t>(n);
-  }
+  /// Element count (1 for a scalar, shape []). Entries of a SafetensorsFile were checked
+  /// when the header was parsed (see detail::file_numel); for a hand-made entry whose
+  /// shape has more than 2^63 - 1 elements this throws ValueError.
+  std::int64_t numel() const;
   std::uint64_t byte_size() const { return end - begin; }
 };
 
 namespace detail {
 
-inline std::string shape_text(const std::vector<std::int64_t>& shape) {
-  std::string s = "[";
-  for (std::size_t i = 0; i < shape.size(); ++i) {
-    if (i) s += ", ";
-    s += std::to_string(shape[i]);
-  }
-  return s + "]";
-}
+inline std::string shape_text(const Shape& shape) { return fec::to_string(shape); }
 
 // a * b, or nullopt on u64 overflow.
 inline std::optional<std::uint64_t> checked_mul(std::uint64_t a, std::uint64_t b) {
@@ -94,21 +89,36 @@ inline std::optional<std::uint64_t> checked_mul(std::uint64_t a, std::uint64_t b
   return a * b;
 }
 
-// Element count of `shape` (sizes >= 0), or nullopt on u64 overflow.
-inline std::optional<std::uint64_t> element_count(const std::vector<std::int64_t>& shape) {
-  std::optional<std::uint64_t> n = 1;
-  for (std::int64_t s : shape) {
-    n = checked_mul(*n, static_cast<std::uint64_t>(s));
-    if (!n) return std::nullopt;
+// The one place where a shape that comes from outside (a file's header, a writer's caller)
+// becomes an element count; every reader and writer goes through it. A shape is refused
+// when the product of its non-zero sizes exceeds 2^63 - 1, even when a zero makes the
+// element count 0 ([2^62, 2, 0]): any partial product of such a shape (row-major strides,
+// a size computed in another order) would overflow int64, so it must not reach a Tensor.
+// fec::checked_numel does the arithmetic; its ValueError becomes an E naming `where`
+// (ParseError for a file, ValueError for the writer).
+template <class E>
+std::int64_t file_numel(const Shape& shape, std::string_view where) {
+  Shape nonzero;
+  bool any_zero = false;
+  for (index_t s : shape) {
+    FEC_CHECK(s >= 0, E, where, ": negative size in shape ", shape_text(shape));
+    if (s == 0) any_zero = true; else nonzero.push_back(s);
   }
-  return n;
+  const std::string call(where);
+  index_t n = 0;
+  try {
+    n = fec::checked_numel(nonzero, call.c_str());
+  } catch (const ValueError&) {
+    fail<E>(where, ": shape ", shape_text(shape), " overflows a 64-bit element count (the product of its ",
+            "non-zero sizes exceeds 2^63 - 1)");
+  }
+  return any_zero ? 0 : n;
 }
 
-// Bytes for `shape` of `dtype`, or nullopt on overflow: the element count first, then
-// times the element size, both checked, as the reference's Metadata::validate does.
-inline std::optional<std::uint64_t> byte_count(Dtype dtype, const std::vector<std::int64_t>& shape) {
-  const auto n = element_count(shape);
-  return n ? checked_mul(*n, dtype_size(dtype)) : std::nullopt;
+// Bytes for `numel` elements of `dtype`, or nullopt on u64 overflow (as the reference's
+// Metadata::validate: the element count first, then times the element size).
+inline std::optional<std::uint64_t> byte_count(Dtype dtype, std::int64_t numel) {
+  return checked_mul(static_cast<std::uint64_t>(numel), dtype_size(dtype));
 }
 
 using fec::detail::concat_message;
@@ -152,7 +162,8 @@ inline SafetensorsEntry parse_entry(const std::string& name, const nlohmann::jso
   e.dtype = *dtype;
   for (std::uint64_t s : unsigned_array(info["shape"], where, "shape",
                                         static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max())))
-    e.shape.push_back(static_cast<std::int64_t>(s));
+    e.shape.push_back(static_cast<index_t>(s));
+  const std::int64_t numel = file_numel<ParseError>(e.shape, where);
   const auto offsets = unsigned_array(info["data_offsets"], where, "data_offsets",
                                       std::numeric_limits<std::uint64_t>::max());
   FEC_CHECK(offsets.size() == 2, ParseError, where, ": \"data_offsets\" must be [begin, end], got ",
@@ -161,7 +172,7 @@ inline SafetensorsEntry parse_entry(const std::string& name, const nlohmann::jso
   e.end = offsets[1];
   FEC_CHECK(e.begin <= e.end, ParseError, where, ": data_offsets [", e.begin, ", ", e.end,
             "] end before they begin");
-  const auto need = byte_count(e.dtype, e.shape);
+  const auto need = byte_count(e.dtype, numel);
   FEC_CHECK(need.has_value(), ParseError, where, ": shape ", shape_text(e.shape), " of ",
             dtype_name(e.dtype), " overflows a 64-bit byte count");
   FEC_CHECK(*need == e.byte_size(), ParseError, where, ": shape ", shape_text(e.shape), " of ",
@@ -175,24 +186,51 @@ inline SafetensorsEntry parse_entry(const std::string& name, const nlohmann::jso
 inline SafetensorsHeader parse_header(std::string_view text, std::uint64_t data_size,
                                       std::string_view file) {
   using nlohmann::json;
-  // Top-level keys arrive at depth 1; a valid header never opens a container deeper than
-  // depth 2 (an entry's shape array), so deeper nesting is refused while parsing.
-  std::unordered_set<std::string> seen;
-  const json::parser_callback_t guard = [&](int depth, json::parse_event_t event, json& parsed) {
-    if ((event == json::parse_event_t::object_start || event == json::parse_event_t::array_start) &&
-        depth > 2)
-      fail<ParseError>(file, ": header JSON nests deeper than a safetensors header can");
-    if (event == json::parse_event_t::key && depth == 1) {
-      auto [it, fresh] = seen.insert(parsed.get<std::string>());
-      FEC_CHECK(fresh, ParseError, file, ": entry ", quote_name(*it), " appears twice in the header");
-    }
-    return true;
-  };
+  // A UTF-8 byte-order mark is not JSON: serde_json (the reference's parser) refuses it,
+  // nlohmann would skip it.
+  FEC_CHECK(!text.starts_with("\xEF\xBB\xBF"), ParseError, file,
+            ": header starts with a UTF-8 byte-order mark (EF BB BF); safetensors headers are plain JSON");
   // nlohmann's lexer takes a NUL byte for the end of input and would ignore what follows;
   // JSON text never contains a raw NUL, so refuse it outright.
   const auto nul = text.find('\0');
   FEC_CHECK(nul == std::string_view::npos, ParseError, file, ": header is not valid JSON: NUL byte at header offset ",
             nul);
+  // The parser callback sees every key before nlohmann stores it (and a repeated key
+  // would silently replace the first), so duplicates are caught here, in every object:
+  // top-level names, the fields of an entry and the keys of "__metadata__" (the reference,
+  // serde, refuses all three). Top-level keys arrive at depth 1; a valid header never opens
+  // a container deeper than depth 2 (an entry's shape array), so deeper nesting is refused.
+  std::vector<std::unordered_set<std::string>> keys;  // one set per open object
+  std::string top_key;                                // the top-level key whose value is open
+  const json::parser_callback_t guard = [&](int depth, json::parse_event_t event, json& parsed) {
+    switch (event) {
+      case json::parse_event_t::object_start:
+      case json::parse_event_t::array_start:
+        if (depth > 2) fail<ParseError>(file, ": header JSON nests deeper than a safetensors header can");
+        if (event == json::parse_event_t::object_start) keys.emplace_back();
+        break;
+      case json::parse_event_t::object_end:
+        if (!keys.empty()) keys.pop_back();
+        break;
+      case json::parse_event_t::key: {
+        const std::string& key = parsed.get_ref<const std::string&>();
+        const bool fresh = keys.empty() || keys.back().insert(key).second;
+        if (depth == 1) {
+          FEC_CHECK(fresh, ParseError, file, ": entry ", quote_name(key), " appears twice in the header");
+          top_key = key;
+        } else if (top_key == "__metadata__") {
+          FEC_CHECK(fresh, ParseError, file, ": \"__metadata__\" key ", quote_name(key), " appears twice");
+        } else {
+          FEC_CHECK(fresh, ParseError, file, ": entry ", quote_name(top_key), ": field \"", key,
+                    "\" appears twice");
+        }
+        break;
+      }
+      default:
+        break;
+    }
+    return true;
+  };
   json root;
   try {
     root = json::parse(text.begin(), text.end(), guard);
@@ -254,6 +292,11 @@ inline SafetensorsHeader parse_header(std::string_view text, std::uint64_t data_
 }
 
 }  // namespace detail
+
+inline std::int64_t SafetensorsEntry::numel() const {
+  return detail::file_numel<ValueError>(shape, detail::concat_message("SafetensorsEntry::numel(): entry ",
+                                                                       detail::quote_name(name)));
+}
 
 /// A safetensors file, header parsed and validated; tensor bytes are read on request.
 /// Reading from the same object is not thread-safe (a file-backed one shares one stream).
@@ -436,14 +479,14 @@ class SafetensorsWriter {
  public:
   /// Adds a tensor from its stored bytes (copied). ValueError for a reserved, duplicate
   /// or non-UTF-8 name or a negative size; ShapeError if the byte count does not match.
-  void add(std::string name, Dtype dtype, std::vector<std::int64_t> shape,
+  void add(std::string name, Dtype dtype, Shape shape,
            std::span<const std::byte> bytes) {
     Pending& p = insert(std::move(name), dtype, std::move(shape), bytes.size(), "add");
     p.owned.assign(bytes.begin(), bytes.end());
   }
   /// Like add() but borrows `bytes`: they must stay alive and unchanged until the last
   /// write()/to_bytes() call. Nothing is copied until the file is written.
-  void add_view(std::string name, Dtype dtype, std::vector<std::int64_t> shape,
+  void add_view(std::string name, Dtype dtype, Shape shape,
                 std::span<const std::byte> bytes) {
     Pending& p = insert(std::move(name), dtype, std::move(shape), bytes.size(), "add_view");
     p.view = bytes;
@@ -455,7 +498,7 @@ class SafetensorsWriter {
   /// nearest even; to an integer dtype values must be exact (ValueError otherwise).
   template <std::ranges::contiguous_range R>
     requires Element<std::ranges::range_value_t<R>>
-  void add(std::string name, std::vector<std::int64_t> shape, const R& values,
+  void add(std::string name, Shape shape, const R& values,
            std::optional<Dtype> as = std::nullopt) {
     using T = std::ranges::range_value_t<R>;
     const Dtype dtype = as.value_or(dtype_of<T>);
@@ -470,7 +513,7 @@ class SafetensorsWriter {
   /// Borrows typed values, stored as T's own dtype (see add_view for the lifetime rule).
   template <std::ranges::contiguous_range R>
     requires Element<std::ranges::range_value_t<R>>
-  void add_view(std::string name, std::vector<std::int64_t> shape, const R& values) {
+  void add_view(std::string name, Shape shape, const R& values) {
     using T = std::ranges::range_value_t<R>;
     check_count(name, shape, std::ranges::size(values), "add_view");
     add_view(std::move(name), dtype_of<T>, std::move(shape),
@@ -557,7 +600,7 @@ class SafetensorsWriter {
   struct Pending {
     std::string name;
     Dtype dtype = Dtype::F32;
-    std::vector<std::int64_t> shape;
+    Shape shape;
     std::vector<std::byte> owned;
     std::span<const std::byte> view;
     bool borrowed = false;
@@ -575,27 +618,30 @@ class SafetensorsWriter {
     }
   }
 
-  static void check_count(const std::string& name, const std::vector<std::int64_t>& shape,
-                          std::size_t count, const char* call) {
-    for (std::int64_t s : shape)
-      FEC_CHECK(s >= 0, ValueError, "SafetensorsWriter::", call, "(): ", detail::quote_name(name),
-                ": negative size in shape ", detail::shape_text(shape));
-    const auto n = detail::element_count(shape);
-    FEC_CHECK(n.has_value() && *n == count, ShapeError, "SafetensorsWriter::", call, "(): ",
-              detail::quote_name(name), ": shape ", detail::shape_text(shape), " has ",
-              n ? std::to_string(*n) : std::string("more than 2^64"), " elements, got ", count, " values");
+  // Negative sizes are a ValueError; a shape that overflows the element count is a
+  // ShapeError (it cannot match any byte count).
+  static std::int64_t checked_numel_of(const Shape& shape, const std::string& where) {
+    for (index_t s : shape)
+      FEC_CHECK(s >= 0, ValueError, where, ": negative size in shape ", detail::shape_text(shape));
+    return detail::file_numel<ShapeError>(shape, where);
   }
 
-  Pending& insert(std::string name, Dtype dtype, std::vector<std::int64_t> shape, std::size_t nbytes,
+  static void check_count(const std::string& name, const Shape& shape, std::size_t count, const char* call) {
+    const std::int64_t n = checked_numel_of(
+        shape, detail::concat_message("SafetensorsWriter::", call, "(): ", detail::quote_name(name)));
+    FEC_CHECK(static_cast<std::uint64_t>(n) == count, ShapeError, "SafetensorsWriter::", call, "(): ",
+              detail::quote_name(name), ": shape ", detail::shape_text(shape), " has ", n, " elements, got ",
+              count, " values");
+  }
+
+  Pending& insert(std::string name, Dtype dtype, Shape shape, std::size_t nbytes,
                   const char* call) {
     const std::string where = detail::concat_message("SafetensorsWriter::", call, "(): ", detail::quote_name(name));
     FEC_CHECK(name != "__metadata__", ValueError, where, ": the name is reserved for metadata");
     FEC_CHECK(!contains(name), ValueError, where, ": a tensor of this name was already added");
     FEC_CHECK(is_valid(dtype), ValueError, where, ": invalid dtype value ", static_cast<int>(dtype));
     check_utf8(name, call);
-    for (std::int64_t s : shape)
-      FEC_CHECK(s >= 0, ValueError, where, ": negative size in shape ", detail::shape_text(shape));
-    const auto need = detail::byte_count(dtype, shape);
+    const auto need = detail::byte_count(dtype, checked_numel_of(shape, where));
     FEC_CHECK(need.has_value() && *need == nbytes, ShapeError, where, ": shape ",
               detail::shape_text(shape), " of ", dtype_name(dtype), " needs ",
               need ? std::to_string(*need) : std::string("more than 2^64"), " bytes, got ", nbytes);
