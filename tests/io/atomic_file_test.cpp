@@ -4,10 +4,14 @@
 #include "fec/io/atomic_file.hpp"
 
 #include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "io_test_util.hpp"
 
@@ -85,6 +89,90 @@ TEST(AtomicWriteDeathTest, ProcessDyingMidWriteKeepsOldFile) {
     stray = true;
   }
   EXPECT_TRUE(stray);  // the child did get as far as creating and writing its temporary
+  // The next successful write of the same file removes the dead writer's temporary.
+  atomic_write(path, to_bytes("next checkpoint"));
+  EXPECT_EQ(dir.listing(), std::vector<std::string>{"ckpt.bin"});
+  EXPECT_EQ(read_file(path), to_bytes("next checkpoint"));
+}
+
+/// The pid of a process that has exited (a forked child, reaped).
+pid_t dead_pid() {
+  const pid_t child = ::fork();
+  if (child == 0) ::_exit(0);
+  int status = 0;
+  ::waitpid(child, &status, 0);
+  return child;
+}
+
+std::vector<std::string> sorted(std::vector<std::string> v) {
+  std::sort(v.begin(), v.end());
+  return v;
+}
+
+TEST(AtomicWrite, NextSuccessfulWriteRemovesStaleTemporariesOfThatFileOnly) {
+  TempDir dir;
+  const auto path = dir / "ckpt.bin";
+  const std::string dead = std::to_string(dead_pid());
+  const std::string self = std::to_string(::getpid());
+  const std::string alive = std::to_string(::getppid());  // a running process that is not this one
+  const std::vector<std::string> stale = {
+      ".ckpt.bin.fec-tmp-" + dead + "-0",
+      ".ckpt.bin.fec-tmp-" + dead + "-17",
+      ".ckpt.bin.fec-tmp-" + self + "-987654",  // this pid, but no temporary of this process
+  };
+  const std::vector<std::string> unrelated = {
+      ".ckpt.bin.fec-tmp-" + alive + "-3",      // a writer that still runs
+      ".other.bin.fec-tmp-" + dead + "-0",      // another file's temporary
+      ".ckpt.bin2.fec-tmp-" + dead + "-0",
+      "ckpt.bin.fec-tmp-" + dead + "-0",        // no leading dot
+      ".ckpt.bin.fec-tmp-" + dead,              // no counter
+      ".ckpt.bin.fec-tmp-" + dead + "-1x",
+      ".ckpt.bin.fec-tmp-" + dead + "-1.bak",
+      ".ckpt.bin.fec-tmp--5-1",
+      ".ckpt.bin.fec-tmp-0-1",
+      ".ckpt.bin.fec-tmp-" + dead + "-",
+      ".ckpt.bin.fec-tmp-1234567890123456789012-1",
+      ".ckpt.bin",
+      "ckpt.bin.bak",
+      "notes.txt",
+  };
+  for (const auto& name : stale) test::write_file(dir / name, to_bytes("partial"));
+  for (const auto& name : unrelated) test::write_file(dir / name, to_bytes("keep me"));
+  // Named like a stale temporary but not a regular file: left alone, and so is a link's target.
+  const std::string dir_name = ".ckpt.bin.fec-tmp-" + dead + "-5";
+  const std::string link_name = ".ckpt.bin.fec-tmp-" + dead + "-6";
+  std::filesystem::create_directory(dir / dir_name);
+  std::filesystem::create_symlink(dir / "notes.txt", dir / link_name);
+
+  // A failed write removes nothing.
+  EXPECT_THROW(atomic_write(path, [](AtomicFile&) { throw std::runtime_error("no"); }), std::runtime_error);
+  for (const auto& name : stale) EXPECT_TRUE(std::filesystem::exists(dir / name)) << name;
+
+  atomic_write(path, to_bytes("checkpoint"));
+  std::vector<std::string> expect = unrelated;
+  expect.insert(expect.end(), {"ckpt.bin", dir_name, link_name});
+  EXPECT_EQ(sorted(dir.listing()), sorted(expect));
+  for (const auto& name : unrelated) EXPECT_EQ(read_file(dir / name), to_bytes("keep me")) << name;
+  EXPECT_EQ(read_file(path), to_bytes("checkpoint"));
+  EXPECT_EQ(remove_stale_temporaries(path), 0u);  // nothing left to remove
+
+  // Called directly it reports how many it removed.
+  test::write_file(dir / stale[0], to_bytes("partial"));
+  test::write_file(dir / stale[1], to_bytes("partial"));
+  EXPECT_EQ(remove_stale_temporaries(path), 2u);
+  EXPECT_EQ(sorted(dir.listing()), sorted(expect));
+}
+
+TEST(AtomicWrite, AnotherWriterStillWritingTheSameFileKeepsItsTemporary) {
+  TempDir dir;
+  const auto path = dir / "ckpt.bin";
+  AtomicFile slow(path);  // this process, still writing
+  slow.write(std::string_view("slow"));
+  atomic_write(path, to_bytes("fast"));
+  ASSERT_TRUE(std::filesystem::exists(slow.temp_path()));
+  slow.commit();
+  EXPECT_EQ(read_file(path), to_bytes("slow"));
+  EXPECT_EQ(dir.listing(), std::vector<std::string>{"ckpt.bin"});
 }
 
 TEST(AtomicWrite, MissingDirectoryIsIoError) {

@@ -5,8 +5,13 @@
 // rename stays on one filesystem), flush it, fsync it, rename() it over the target (atomic
 // on POSIX), then fsync the directory so the rename itself is durable. If anything fails
 // before the rename, or the producer throws, the temporary is removed and the target is
-// untouched. A process killed mid-write leaves the target intact and at most one stray
-// temporary named ".<target name>.fec-tmp-<pid>-<n>" next to it.
+// untouched. A process killed mid-write leaves the target intact and one stray temporary
+// named ".<target name>.fec-tmp-<pid>-<n>" next to it; the next successful write of the
+// same target removes such strays (remove_stale_temporaries): exactly that name pattern,
+// for that target only, regular files only, and only those whose writer is gone (its pid
+// no longer runs, or it is this process's pid but not a temporary this process has open,
+// i.e. left by an earlier process that had the same pid, as in a fresh container). Writers
+// of the same target on other hosts sharing the directory are not told apart by pid.
 //
 // Notes: the new file gets mode 0666 & ~umask (the old file's mode is not copied); a
 // symbolic link at the target path is replaced by the file, not followed. POSIX only.
@@ -17,6 +22,7 @@
 #endif
 
 #include <fcntl.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -27,6 +33,10 @@
 #include <cstring>
 #include <filesystem>
 #include <functional>
+#include <limits>
+#include <mutex>
+#include <optional>
+#include <set>
 #include <span>
 #include <string>
 #include <string_view>
@@ -36,6 +46,90 @@
 #include "fec/core/error.hpp"
 
 namespace fec::io {
+
+namespace detail {
+
+inline constexpr std::string_view temporary_infix = ".fec-tmp-";
+
+// Temporaries this process has open (full paths), so that a clean-up never removes one that
+// is still being written by another thread.
+inline std::mutex& open_temporaries_mutex() {
+  static std::mutex m;
+  return m;
+}
+inline std::set<std::string>& open_temporaries() {
+  static std::set<std::string> s;
+  return s;
+}
+
+// Parses a run of 1 to 18 decimal digits (no sign), else nullopt.
+inline std::optional<long long> parse_digits(std::string_view s) {
+  if (s.empty() || s.size() > 18) return std::nullopt;
+  long long v = 0;
+  for (char c : s) {
+    if (c < '0' || c > '9') return std::nullopt;
+    v = v * 10 + (c - '0');
+  }
+  return v;
+}
+
+// The writer's pid when `file` is named exactly ".<target_name>.fec-tmp-<pid>-<n>" (both
+// decimal, pid > 0), else nullopt.
+inline std::optional<long long> temporary_writer_pid(std::string_view file, std::string_view target_name) {
+  if (file.size() < 1 + target_name.size() + temporary_infix.size() || file[0] != '.' ||
+      file.substr(1, target_name.size()) != target_name ||
+      file.substr(1 + target_name.size(), temporary_infix.size()) != temporary_infix)
+    return std::nullopt;
+  const std::string_view rest = file.substr(1 + target_name.size() + temporary_infix.size());
+  const auto dash = rest.find('-');
+  if (dash == std::string_view::npos) return std::nullopt;
+  const auto pid = parse_digits(rest.substr(0, dash));
+  if (!pid || *pid <= 0 || !parse_digits(rest.substr(dash + 1))) return std::nullopt;
+  return pid;
+}
+
+// Whether a process with this pid exists (EPERM: it exists but belongs to someone else).
+inline bool process_exists(long long pid) {
+  if (pid <= 0 || pid > static_cast<long long>(std::numeric_limits<pid_t>::max())) return false;
+  return ::kill(static_cast<pid_t>(pid), 0) == 0 || errno == EPERM;
+}
+
+}  // namespace detail
+
+/// Removes the temporaries of `target` that writers killed mid-write left behind (see the
+/// file comment for which count as stale) and returns how many it removed. Never throws: a
+/// file it cannot inspect or remove stays. AtomicFile::commit() calls it.
+inline std::size_t remove_stale_temporaries(const std::filesystem::path& target) noexcept {
+  std::size_t removed = 0;
+  try {
+    if (target.empty() || !target.has_filename()) return 0;
+    const std::string name = target.filename().string();
+    const std::filesystem::path parent = target.parent_path();
+    const std::filesystem::path dir = parent.empty() ? std::filesystem::path(".") : parent;
+    const long long self = ::getpid();
+    std::error_code ec;
+    std::vector<std::filesystem::path> stale;
+    for (std::filesystem::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+      const std::string file = it->path().filename().string();
+      const auto pid = detail::temporary_writer_pid(file, name);
+      if (!pid) continue;
+      std::error_code sec;
+      if (!std::filesystem::is_regular_file(it->symlink_status(sec)) || sec) continue;
+      const std::filesystem::path path = dir / file;
+      if (*pid == self) {
+        const std::lock_guard<std::mutex> lock(detail::open_temporaries_mutex());
+        if (detail::open_temporaries().contains(path.string())) continue;
+      } else if (detail::process_exists(*pid)) {
+        continue;
+      }
+      stale.push_back(path);
+    }
+    for (const auto& p : stale)
+      if (::unlink(p.c_str()) == 0) ++removed;
+  } catch (...) {  // allocation failure: leave the rest for the next write
+  }
+  return removed;
+}
 
 /// A file being written in place of `target`; nothing is visible at `target` until
 /// commit(). Destroying it uncommitted (e.g. during stack unwinding) removes the temporary.
@@ -48,19 +142,31 @@ class AtomicFile {
               "AtomicFile(): target path '", target_.string(), "' names no file");
     const std::filesystem::path dir = directory();
     static std::atomic<std::uint64_t> counter{0};
+    int err = 0;
     for (int attempt = 0; attempt < 100; ++attempt) {
-      temp_ = dir / fec::detail::concat_message('.', target_.filename().string(), ".fec-tmp-", ::getpid(),
-                                                 '-', counter.fetch_add(1));
+      temp_ = dir / fec::detail::concat_message('.', target_.filename().string(), detail::temporary_infix,
+                                                 ::getpid(), '-', counter.fetch_add(1));
+      // Registered before the file exists, so a clean-up in another thread never sees it
+      // unregistered (and takes it for a stray).
+      {
+        const std::lock_guard<std::mutex> lock(detail::open_temporaries_mutex());
+        detail::open_temporaries().insert(temp_.string());
+      }
       fd_ = ::open(temp_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
       if (fd_ >= 0) break;
-      if (errno != EEXIST) break;
+      err = errno;
+      forget_temporary();
+      if (err != EEXIST) break;
     }
-    if (fd_ < 0) {
-      const int err = errno;
-      fail<IoError>("AtomicFile(): cannot create temporary file '", temp_.string(), "' for '",
+    if (fd_ < 0)
+      fail<IoError>("AtomicFile(): cannot create a temporary file in '", dir.string(), "' for '",
                     target_.string(), "': ", std::strerror(err));
+    try {
+      buffer_.reserve(kBufferSize);
+    } catch (...) {
+      discard();
+      throw;
     }
-    buffer_.reserve(kBufferSize);
   }
 
   AtomicFile(const AtomicFile&) = delete;
@@ -106,7 +212,9 @@ class AtomicFile {
       throw;
     }
     committed_ = true;
+    forget_temporary();
     sync_directory();
+    remove_stale_temporaries(target_);
   }
 
   /// Drops the temporary; the target is untouched. Safe to call more than once.
@@ -117,7 +225,7 @@ class AtomicFile {
     }
     if (!committed_ && !temp_.empty()) {
       ::unlink(temp_.c_str());
-      temp_.clear();
+      forget_temporary();
     }
   }
 
@@ -131,6 +239,17 @@ class AtomicFile {
   std::filesystem::path directory() const {
     const std::filesystem::path parent = target_.parent_path();
     return parent.empty() ? std::filesystem::path(".") : parent;
+  }
+
+  // Drops temp_ from this process's open temporaries and clears it.
+  void forget_temporary() noexcept {
+    if (temp_.empty()) return;
+    try {
+      const std::lock_guard<std::mutex> lock(detail::open_temporaries_mutex());
+      detail::open_temporaries().erase(temp_.string());
+    } catch (...) {  // std::mutex::lock may throw in theory; the entry then stays (harmless)
+    }
+    temp_.clear();
   }
 
   void check_errno(bool ok, const char* step) const {
