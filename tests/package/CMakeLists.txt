@@ -5,6 +5,9 @@
 #   package.pkgconfig         the same prefix, `pkg-config --cflags --libs fec` and plain c++
 #   package.subdirectory      add_subdirectory(<fec source tree>)
 #   package.fetchcontent      FetchContent from an archive of the working tree (no network)
+#   package.openmp_by_hand    consumer/openmp_by_hand.cpp compiled by hand with only the
+#                             compiler's OpenMP flag (no -DFEC_HAS_OPENMP), run with
+#                             OMP_NUM_THREADS=2: fec must use two threads
 set(fec_package_common
   "-DFEC_SOURCE_DIR=${fec_SOURCE_DIR}"
   "-DFEC_BINARY_DIR=${fec_BINARY_DIR}"
@@ -25,6 +28,13 @@ if(FEC_INSTALL)
   endif()
 else()
   message(STATUS "fec: FEC_INSTALL is OFF, the install-based package tests are not registered")
+endif()
+
+if(OpenMP_CXX_FOUND)
+  list(APPEND fec_package_modes openmp_by_hand)
+  list(APPEND fec_package_common "-DOPENMP_FLAGS=${OpenMP_CXX_FLAGS}")
+else()
+  message(STATUS "fec: no OpenMP for CXX, package.openmp_by_hand is not registered")
 endif()
 
 foreach(mode IN LISTS fec_package_modes)

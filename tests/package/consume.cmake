@@ -1,7 +1,8 @@
 # Driver of one package test (see CMakeLists.txt here); run as
-#   cmake -DMODE=<install|version_mismatch|pkgconfig|subdirectory|fetchcontent>
+#   cmake -DMODE=<install|version_mismatch|pkgconfig|subdirectory|fetchcontent|openmp_by_hand>
 #         -DFEC_SOURCE_DIR=... -DFEC_BINARY_DIR=... -DCONSUMER_DIR=... -DWORK_DIR=...
 #         -DGENERATOR=... [-DMAKE_PROGRAM=...] [-DCXX_COMPILER=...] [-DPKG_CONFIG=...]
+#         [-DOPENMP_FLAGS=...]
 #         -P consume.cmake
 # Each mode starts from an empty WORK_DIR, and every step's failure stops it with the
 # step's own output.
@@ -126,6 +127,24 @@ elseif(MODE STREQUAL "fetchcontent")
     message(FATAL_ERROR "could not archive ${FEC_SOURCE_DIR}: ${err}")
   endif()
   build_and_run_consumer(-DFEC_CONSUME=fetchcontent "-DFEC_ARCHIVE=${archive}")
+
+elseif(MODE STREQUAL "openmp_by_hand")
+  # The way a user compiles without CMake or pkg-config: the include path and the compiler's
+  # OpenMP flag, nothing else. fec must derive FEC_HAS_OPENMP from _OPENMP.
+  if(NOT OPENMP_FLAGS)
+    message(FATAL_ERROR "consume.cmake: -DOPENMP_FLAGS=... is required for MODE=openmp_by_hand")
+  endif()
+  if(NOT CXX_COMPILER)
+    set(CXX_COMPILER c++)
+  endif()
+  separate_arguments(omp_flags UNIX_COMMAND "${OPENMP_FLAGS}")
+  run("compile with ${OPENMP_FLAGS} only" "${CXX_COMPILER}" -std=c++20 -Wall -Wextra -Werror ${omp_flags}
+      "-I${FEC_SOURCE_DIR}/include" "${CONSUMER_DIR}/openmp_by_hand.cpp" -o "${WORK_DIR}/fec_openmp")
+  run("run with OMP_NUM_THREADS=2" "${CMAKE_COMMAND}" -E env OMP_NUM_THREADS=2 "${WORK_DIR}/fec_openmp")
+  if(NOT run_output MATCHES "fec openmp: ok")
+    message(FATAL_ERROR "fec did not run on two threads:\n${run_output}")
+  endif()
+  message(STATUS "${run_output}")
 
 else()
   message(FATAL_ERROR "consume.cmake: unknown MODE '${MODE}'")

@@ -4,20 +4,43 @@
 // element is computed by exactly one thread in a fixed order, so results do not depend on
 // the thread count. Eigen itself stays single-threaded: kernels::gemm parallelises matrix
 // products over fixed row blocks on these threads (see kernels/gemm.hpp).
+//
+// FEC_HAS_OPENMP: the CMake target fec::fec defines it (=1) when it links OpenMP. Left
+// undefined, it follows the compiler: `c++ -fopenmp` (which defines _OPENMP) turns threads
+// on without any -D. -DFEC_HAS_OPENMP=0 keeps fec serial even under -fopenmp. After this
+// header, FEC_HAS_OPENMP is defined exactly when fec uses OpenMP (and fec::has_openmp says so).
 #pragma once
 
 #include <algorithm>
 #include <cstdint>
 
-
 #include "fec/core/error.hpp"
 #include "fec/core/shape.hpp"
+
+#if defined(FEC_HAS_OPENMP)
+// Defined as 0: off, and the name is undefined again, as without OpenMP. (The first test
+// is true only for an empty definition, `#define FEC_HAS_OPENMP`, which means on.)
+#if (0 - FEC_HAS_OPENMP - 1) != 1 && !(FEC_HAS_OPENMP + 0)
+#undef FEC_HAS_OPENMP
+#elif !defined(_OPENMP)
+#error "FEC_HAS_OPENMP=1 needs a compiler running with OpenMP (-fopenmp, or link the CMake target OpenMP::OpenMP_CXX)"
+#endif
+#elif defined(_OPENMP)
+#define FEC_HAS_OPENMP 1
+#endif
 
 #if defined(FEC_HAS_OPENMP)
 #include <omp.h>
 #endif
 
 namespace fec {
+
+/// Whether fec's kernels run on OpenMP threads in this translation unit.
+#if defined(FEC_HAS_OPENMP)
+inline constexpr bool has_openmp = true;
+#else
+inline constexpr bool has_openmp = false;
+#endif
 
 namespace detail {
 inline int& thread_count_setting() {
