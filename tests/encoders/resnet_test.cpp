@@ -1,8 +1,16 @@
 // ResNet-18: torchvision parity (reduced width, same topology and names), the full-width
 // state-dict names and shapes, frozen / fine-tuned use, and bad input.
 #include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <vector>
 
 #include "fec/encoders/resnet.hpp"
+#include "support/expect_error.hpp"
 #include "support/fixtures.hpp"
 #include "support/gradcheck.hpp"
 
@@ -107,6 +115,95 @@ TEST(ResNet, StrictLoadingReportsEveryProblemAtOnce) {
     EXPECT_NE(m.find("layer9.weight"), std::string::npos) << m;
     EXPECT_NE(m.find("conv1.weight (module [4, 3, 7, 7], file [4, 3, 3, 3])"), std::string::npos) << m;
   }
+}
+
+/// A file in the system temp directory, removed at scope exit.
+struct TempFile {
+  std::filesystem::path path;
+  explicit TempFile(const std::string& name)
+      : path(std::filesystem::temp_directory_path() / ("fec_resnet_" + std::to_string(::getpid()) + "_" + name)) {}
+  ~TempFile() {
+    std::error_code ec;
+    std::filesystem::remove(path, ec);
+  }
+};
+
+/// The w4 fixture's torchvision state dict.
+fec::nn::StateDict<float> fixture_state() {
+  const auto fx = fec::testing::load_fixture<float>("encoders/resnet18_w4.safetensors");
+  fec::nn::StateDict<float> state;
+  for (const auto& [k, v] : fx)
+    if (k.rfind("state.", 0) == 0) state.emplace(k.substr(6), v);
+  return state;
+}
+
+TEST(ResNet, FloatOnlyStateDictWithoutNumBatchesTrackedLoadsStrictlyAsInTorch) {
+  // What `{k: v for k, v in sd.items() if v.is_floating_point()}` saves: no counters.
+  auto state = fixture_state();
+  const std::size_t counters = std::erase_if(state, [](const auto& kv) {
+    return kv.first.ends_with(".num_batches_tracked");
+  });
+  ASSERT_EQ(counters, 20u);  // one per BatchNorm2d of ResNet-18
+  const TempFile file("float_only.safetensors");
+  fec::io::save_tensors<float>(file.path, state);
+
+  fec::Generator gen(0);
+  ResNet18<float> model({.width = 4}, gen);
+  for (auto& [name, t] : fec::nn::named_buffers<float>(model))
+    if (name.ends_with("num_batches_tracked")) t.fill_(7.0f);
+  const auto report = model.load_weights(file.path);  // strict, as torch's load_state_dict
+  EXPECT_TRUE(report.ok()) << report.to_string();
+  int zeroed = 0;
+  for (const auto& [name, t] : fec::nn::named_buffers<float>(model))
+    if (name.ends_with("num_batches_tracked")) {
+      EXPECT_EQ(t.item(), 0.0f) << name;  // torch (Debian's 1.13) fills the counter in as 0
+      ++zeroed;
+    }
+  EXPECT_EQ(zeroed, 20);
+  EXPECT_TRUE(fec::bitwise_equal(fec::nn::state_dict<float>(model).at("layer3.1.bn2.running_var"),
+                                 state.at("layer3.1.bn2.running_var")));
+}
+
+TEST(ResNet, NonStrictLoadWeightsLoadsWhatFitsAndReturnsTheReport) {
+  auto state = fixture_state();
+  state.erase("layer1.0.conv1.weight");
+  state["layer2.0.bn1.weight"] = Tensor<float>::zeros({3});  // mis-shaped (module [8])
+  state["head.weight"] = Tensor<float>::zeros({2});
+  fec::Generator gen(1);
+  ResNet18<float> model({.width = 4}, gen);
+  const auto before = fec::nn::state_dict<float>(model);
+  EXPECT_THROW(model.load_weights(state), fec::ValueError);  // strict by default
+  EXPECT_TRUE(fec::bitwise_equal(fec::nn::state_dict<float>(model).at("conv1.weight"), before.at("conv1.weight")));
+
+  const TempFile file("misfit.safetensors");
+  fec::io::save_tensors<float>(file.path, state);
+  const auto report = model.load_weights(file.path, /*strict=*/false);
+  EXPECT_FALSE(report.ok());
+  EXPECT_EQ(report.missing, std::vector<std::string>{"layer1.0.conv1.weight"});
+  EXPECT_EQ(report.unexpected, std::vector<std::string>{"head.weight"});
+  ASSERT_EQ(report.mismatched.size(), 1u);
+  EXPECT_EQ(report.mismatched[0].name, "layer2.0.bn1.weight");
+  EXPECT_EQ(report.loaded.size(), before.size() - 2);
+  const auto after = fec::nn::state_dict<float>(model);
+  EXPECT_TRUE(fec::bitwise_equal(after.at("conv1.weight"), state.at("conv1.weight")));  // loaded
+  EXPECT_TRUE(fec::bitwise_equal(after.at("layer1.0.conv1.weight"), before.at("layer1.0.conv1.weight")));
+  EXPECT_TRUE(fec::bitwise_equal(after.at("layer2.0.bn1.weight"), before.at("layer2.0.bn1.weight")));
+}
+
+TEST(ResNet, WeightsFileWithAnOverflowingShapeIsParseErrorNamingFileAndEntry) {
+  const TempFile file("overflow.safetensors");
+  const std::string header =
+      R"({"conv1.weight":{"dtype":"F32","shape":[4611686018427387904,2,0],"data_offsets":[0,0]}})";
+  {
+    std::ofstream out(file.path, std::ios::binary);
+    std::uint64_t n = header.size();
+    for (int i = 0; i < 8; ++i) out.put(static_cast<char>((n >> (8 * i)) & 0xff));
+    out << header;
+  }
+  fec::Generator gen(2);
+  ResNet18<float> model({.width = 4}, gen);
+  EXPECT_TRUE(fec::testing::throws_with<fec::ParseError>([&] { model.load_weights(file.path, false); },
+                                                         {file.path.string(), "'conv1.weight'", "overflows"}));
 }
 
 TEST(ResNet, FrozenUseHasNoParameterGradientsAndFixedStatistics) {

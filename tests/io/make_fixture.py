@@ -13,6 +13,15 @@ tests/data/io/pytorch_style.safetensors
 tests/data/io/pytorch_style.json
     For each tensor: dtype, shape and the values PyTorch reads back (`.double().tolist()`,
     bools as 0/1), so the C++ test compares against PyTorch's own decoding.
+tests/data/io/torch_float_only.safetensors
+    The state dict of a small torch module laid out like tests/io/checkpoint_test_model.hpp's
+    Net (fc1: Linear(6, 24), bn: BatchNorm1d(24), drop: Dropout, fc2: Linear(24, 3)), its
+    batch-norm statistics updated by three training batches, saved with its floating-point
+    tensors only, so without bn.num_batches_tracked (what torch's strict load_state_dict
+    accepts, filling the counter in as 0).
+tests/data/io/torch_float_only_golden.safetensors
+    An input, the module's eval-mode output for it, and num_batches_tracked as torch's strict
+    load_state_dict of the float-only dict leaves it in a fresh module whose counter was 5.
 tests/data/io/half_golden.json
     PyTorch's float32 -> F16 / BF16 rounding and F16 / BF16 -> float32 decoding:
     hand-picked edge cases listed bit by bit, plus FNV-1a-64 digests over (a) all 65536
@@ -145,6 +154,42 @@ def golden():
     return out
 
 
+class FloatOnlyNet(torch.nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.fc1 = torch.nn.Linear(6, 24)
+        self.bn = torch.nn.BatchNorm1d(24)
+        self.drop = torch.nn.Dropout(0.2)
+        self.fc2 = torch.nn.Linear(24, 3)
+
+    def forward(self, x):
+        return self.fc2(self.drop(torch.relu(self.bn(self.fc1(x)))))
+
+
+def float_only_state_dict():
+    torch.manual_seed(0)
+    net = FloatOnlyNet()
+    with torch.no_grad():
+        for _ in range(3):
+            net(torch.randn(8, 6))
+    net.eval()
+    sd = {k: v for k, v in net.state_dict().items() if v.is_floating_point()}
+    assert "bn.num_batches_tracked" not in sd and int(net.bn.num_batches_tracked) == 3
+    fresh = FloatOnlyNet()
+    with torch.no_grad():
+        fresh.bn.num_batches_tracked.fill_(5)
+    result = fresh.load_state_dict(dict(sd), strict=True)  # a plain dict: no version metadata
+    assert not result.missing_keys and not result.unexpected_keys
+    fresh.eval()
+    x = torch.randn(4, 6)
+    with torch.no_grad():
+        y = fresh(x)
+    save_like_safetensors(sd, None, OUT / "torch_float_only.safetensors")
+    save_like_safetensors({"input": x, "output": y,
+                           "num_batches_tracked_after_load": fresh.bn.num_batches_tracked.clone()},
+                          None, OUT / "torch_float_only_golden.safetensors")
+
+
 def main():
     OUT.mkdir(parents=True, exist_ok=True)
     tensors = {
@@ -166,6 +211,7 @@ def main():
               for name, t in tensors.items()}
     (OUT / "pytorch_style.json").write_text(json.dumps(expect, indent=1) + "\n")
     (OUT / "half_golden.json").write_text(json.dumps(golden(), indent=1) + "\n")
+    float_only_state_dict()
 
 
 if __name__ == "__main__":

@@ -1,11 +1,13 @@
 // Tests of fec/io/state_dict.hpp: a module's state dict through a safetensors file: exact
 // round trip (parameters and buffers, metadata, stored dtype), strict loading reporting
 // missing, unexpected and mis-shaped keys in one error naming the file (module unchanged),
-// non-strict loading returning the report, unreadable files.
+// non-strict loading returning the report, unreadable files; a float-only state dict from
+// PyTorch (no num_batches_tracked) loading strictly as in torch; shapes that overflow.
 #include "fec/io/state_dict.hpp"
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -136,6 +138,69 @@ TEST(StateDictFile, UnreadableFilesAreIoOrParseErrorsNamingTheFile) {
   // Writing into a directory that does not exist fails before anything is written.
   EXPECT_TRUE(throws_with<IoError>([&] { save_state_dict<float>(dir / "no" / "such.safetensors", net); },
                                    {"no/such.safetensors"}));
+}
+
+TEST(StateDictFile, PyTorchFloatOnlyStateDictLoadsStrictlyAsInTorch) {
+  // Written by tests/io/make_fixture.py: torch's Net, saved without bn.num_batches_tracked.
+  const std::string dir = std::string(FEC_TEST_DATA_DIR) + "/io/";
+  const auto path = dir + "torch_float_only.safetensors";
+  ASSERT_FALSE(SafetensorsFile::open(path).contains("bn.num_batches_tracked"));
+  const auto golden = load_tensors<float>(dir + "torch_float_only_golden.safetensors");
+
+  Net<float> net = trained_net<float>(8);  // its counter is 3, like torch's fresh module's 5: not 0
+  ASSERT_NE(net.bn.num_batches_tracked().value().item(), 0.0f);
+  const nn::LoadReport report = load_state_dict<float>(path, net);  // strict
+  EXPECT_TRUE(report.ok()) << report.to_string();
+  EXPECT_EQ(report.loaded.size(), 9u);  // the counter counts as loaded, as in torch
+  // torch leaves the counter at 0 after that load; so does fec.
+  EXPECT_EQ(net.bn.num_batches_tracked().value().item(), golden.at("num_batches_tracked_after_load").item());
+  EXPECT_EQ(net.bn.num_batches_tracked().value().item(), 0.0f);
+  // The weights and running statistics are torch's: the eval output matches.
+  nn::eval<float>(net);
+  const Tensor<float> y = net.forward(Var<float>(golden.at("input"))).value();
+  const Tensor<float>& want = golden.at("output");
+  ASSERT_EQ(y.shape(), want.shape());
+  for (index_t i = 0; i < y.numel(); ++i) EXPECT_NEAR(y[i], want[i], 1e-5f * (1.0f + std::abs(want[i]))) << i;
+
+  // Only the counter is filled in: any other missing key is still refused.
+  TempDir tmp;
+  auto dict = load_tensors<float>(path);
+  dict.erase("bn.running_var");
+  const auto partial = tmp / "partial.safetensors";
+  save_tensors<float>(partial, dict);
+  EXPECT_TRUE(throws_with<ValueError>([&] { load_state_dict<float>(partial, net); },
+                                      {partial.string(), "missing keys (1): bn.running_var"}));
+  // A counter that is in the file is loaded as it is.
+  save_state_dict<float>(tmp / "full.safetensors", trained_net<float>(9));
+  load_state_dict<float>(tmp / "full.safetensors", net);
+  EXPECT_EQ(net.bn.num_batches_tracked().value().item(), 3.0f);
+}
+
+TEST(StateDictFile, FillMissingNumBatchesTrackedAddsOnlyAbsentCounters) {
+  Net<double> net = trained_net<double>(10);
+  nn::StateDict<double> dict;
+  EXPECT_EQ(fill_missing_num_batches_tracked<double>(net, dict), std::vector<std::string>{"bn.num_batches_tracked"});
+  ASSERT_EQ(dict.size(), 1u);
+  EXPECT_EQ(dict.at("bn.num_batches_tracked").shape(), Shape{});
+  EXPECT_EQ(dict.at("bn.num_batches_tracked").item(), 0.0);
+  dict.at("bn.num_batches_tracked").fill_(4.0);
+  EXPECT_TRUE(fill_missing_num_batches_tracked<double>(net, dict).empty());  // present: untouched
+  EXPECT_EQ(dict.at("bn.num_batches_tracked").item(), 4.0);
+}
+
+TEST(StateDictFile, EntryWhoseShapeOverflowsIsParseErrorNamingFileAndEntry) {
+  // [2^62, 2, 0] is a zero-byte entry whose shape product overflows int64: refused when
+  // the header is read, before any Tensor is made of it.
+  TempDir dir;
+  const auto path = dir / "overflow.safetensors";
+  test::write_file(path, test::raw_file(
+                             R"({"fc1.weight":{"dtype":"F32","shape":[4611686018427387904,2,0],"data_offsets":[0,0]}})", 0));
+  Net<float> net = trained_net<float>(11);
+  const auto before = nn::state_dict<float>(net);
+  EXPECT_TRUE(throws_with<ParseError>([&] { load_state_dict<float>(path, net, /*strict=*/false); },
+                                      {path.string(), "'fc1.weight'", "overflows a 64-bit element count"}));
+  EXPECT_TRUE(throws_with<ParseError>([&] { (void)load_tensors<double>(path); }, {path.string(), "'fc1.weight'"}));
+  EXPECT_TRUE(same_state(before, nn::state_dict<float>(net)));
 }
 
 }  // namespace FEC_TEST_UNIT

@@ -13,14 +13,16 @@
 //   m = torchvision.models.resnet18(weights="IMAGENET1K_V1")
 //   save_file(m.state_dict(), "resnet18.safetensors")
 // and load with load_weights() (strict: every key must match, fc included unless fc is off,
-// in which case the file's fc.* keys are ignored).
+// in which case the file's fc.* keys are ignored; a missing num_batches_tracked is filled in
+// as 0, as torch's BatchNorm does, see io/state_dict.hpp). load_weights(..., false) loads
+// what fits and returns the report of the rest (missing, unexpected, mis-shaped keys).
 #pragma once
 
 #include <array>
 #include <filesystem>
 #include <string>
 
-#include "fec/io/tensor_file.hpp"
+#include "fec/io/state_dict.hpp"
 #include "fec/nn/conv.hpp"
 #include "fec/nn/init.hpp"
 #include "fec/nn/linear.hpp"
@@ -160,14 +162,19 @@ class ResNet18 : public nn::Module {
     if (options_.fc) v.module("fc", fc_);
   }
 
-  /// Loads torchvision-named weights (a state dict), strictly: missing, unexpected or
-  /// mis-shaped keys throw one error listing them. Without fc, fc.* keys in the dict are dropped.
-  nn::LoadReport load_weights(nn::StateDict<T> dict) {
+  /// Loads torchvision-named weights (a state dict). Strict (the default): missing,
+  /// unexpected or mis-shaped keys throw one ValueError listing them and nothing is loaded.
+  /// strict = false: loads every key that fits and returns the report of the others.
+  /// Without fc, fc.* keys in the dict are dropped; a missing BatchNorm num_batches_tracked
+  /// is filled in as 0, as torch does (io::fill_missing_num_batches_tracked).
+  nn::LoadReport load_weights(nn::StateDict<T> dict, bool strict = true) {
     if (!options_.fc) std::erase_if(dict, [](const auto& kv) { return kv.first.rfind("fc.", 0) == 0; });
-    return nn::load_state_dict(*this, dict, /*strict=*/true);
+    io::fill_missing_num_batches_tracked<T>(*this, dict);
+    return nn::load_state_dict(*this, dict, strict);
   }
-  nn::LoadReport load_weights(const std::filesystem::path& safetensors_file) {
-    return load_weights(io::load_tensors<T>(safetensors_file));
+  /// The same from a safetensors file (IoError / ParseError naming it when it cannot be read).
+  nn::LoadReport load_weights(const std::filesystem::path& safetensors_file, bool strict = true) {
+    return load_weights(io::load_tensors<T>(safetensors_file), strict);
   }
 
   /// Frozen use (the SFP baseline): evaluation-mode batch norm and no parameter gradients.
