@@ -74,7 +74,7 @@ template <std::floating_point T>
 
 struct RawEntry {
   Dtype dtype;
-  std::vector<std::int64_t> shape;
+  Shape shape;
   std::vector<std::byte> bytes;
 };
 struct RawFile {
@@ -127,6 +127,11 @@ TEST(Checkpoint, RoundTripRestoresEveryPartExactly) {
   EXPECT_EQ(info.optimizer, "AdamW");
   EXPECT_EQ(info.scheduler, "WarmupCosineLR");
   EXPECT_EQ(info.generators, (std::vector<std::string>{"data", "dropout"}));
+  // The one-model shorthands are the parts named "model", "optimizer" and "scheduler".
+  EXPECT_EQ(info.modules, std::vector<std::string>{"model"});
+  EXPECT_EQ(info.optimizers, (std::map<std::string, std::string>{{"optimizer", "AdamW"}}));
+  EXPECT_EQ(info.schedulers, (std::map<std::string, std::string>{{"scheduler", "WarmupCosineLR"}}));
+  EXPECT_TRUE(info.tensors.empty());
   EXPECT_EQ(b.opt.lr(), a.opt.lr());
 
   const CheckpointInfo peek = read_checkpoint_info(path);
@@ -142,21 +147,21 @@ TEST(Checkpoint, LayoutStoresGeneratorWordsAndStepExactly) {
   (void)a.data.normal();
   save_checkpoint<double>(path, a.checkpoint());
   const auto f = SafetensorsFile::open(path);
-  EXPECT_EQ(f.entry("model.fc1.weight").dtype, Dtype::F64);
-  EXPECT_EQ(f.entry("model.bn.num_batches_tracked").shape, std::vector<std::int64_t>{});
-  EXPECT_EQ(f.entry("optim.state.0.max_exp_avg_sq").dtype, Dtype::F64);
-  EXPECT_TRUE(f.contains("optim.group.0.lr"));
-  EXPECT_EQ(f.entry("sched.last_step").dtype, Dtype::F64);
-  EXPECT_EQ(f.entry("rng.data.state").dtype, Dtype::U64);
-  EXPECT_EQ(f.entry("rng.data.state").shape, std::vector<std::int64_t>{4});
-  EXPECT_EQ(f.entry("rng.data.has_spare_normal").dtype, Dtype::BOOL);
-  EXPECT_EQ(f.entry("rng.data.spare_normal").dtype, Dtype::F64);
+  EXPECT_EQ(f.entry("module/model/fc1.weight").dtype, Dtype::F64);
+  EXPECT_EQ(f.entry("module/model/bn.num_batches_tracked").shape, Shape{});
+  EXPECT_EQ(f.entry("optim/optimizer/state.0.max_exp_avg_sq").dtype, Dtype::F64);
+  EXPECT_TRUE(f.contains("optim/optimizer/group.0.lr"));
+  EXPECT_EQ(f.entry("sched/scheduler/last_step").dtype, Dtype::F64);
+  EXPECT_EQ(f.entry("rng/data/state").dtype, Dtype::U64);
+  EXPECT_EQ(f.entry("rng/data/state").shape, Shape{4});
+  EXPECT_EQ(f.entry("rng/data/has_spare_normal").dtype, Dtype::BOOL);
+  EXPECT_EQ(f.entry("rng/data/spare_normal").dtype, Dtype::F64);
   EXPECT_EQ(f.entry("step").dtype, Dtype::I64);
 
   const Generator::Snapshot s = a.data.snapshot();
-  const auto words = f.read_as<std::uint64_t>("rng.data.state");
+  const auto words = f.read_as<std::uint64_t>("rng/data/state");
   EXPECT_TRUE(std::equal(words.begin(), words.end(), s.state.begin()));
-  EXPECT_EQ(std::bit_cast<std::uint64_t>(f.read_as<double>("rng.data.spare_normal")[0]),
+  EXPECT_EQ(std::bit_cast<std::uint64_t>(f.read_as<double>("rng/data/spare_normal")[0]),
             std::bit_cast<std::uint64_t>(s.spare_normal));
   EXPECT_EQ(f.read_as<std::int64_t>("step")[0], 3);
 
@@ -164,6 +169,9 @@ TEST(Checkpoint, LayoutStoresGeneratorWordsAndStepExactly) {
   EXPECT_EQ(j["format_version"], checkpoint_format_version);
   EXPECT_EQ(j["fec_version"], library_version);
   EXPECT_EQ(j["dtype"], "F64");
+  EXPECT_EQ(j["modules"], nlohmann::json::array({"model"}));
+  EXPECT_EQ(j["optimizers"], nlohmann::json({{"optimizer", "AdamW"}}));
+  EXPECT_EQ(j["generators"], nlohmann::json::array({"data", "dropout"}));
 }
 
 TEST(Checkpoint, StepBeyondFloatPrecisionAndWordsWithHighBitsSurvive) {
@@ -214,8 +222,9 @@ TEST(Checkpoint, NonStrictLoadSkipsPartsWithoutTarget) {
   Generator init(9);
   Net<float> eval_net(init);
   EXPECT_TRUE(throws_with<ValueError>([&] { load_checkpoint<float>(path, {.module = eval_net}); },
-                                      {path.string(), "optimizer state (AdamW) but no optimizer was given",
-                                       "scheduler state (WarmupCosineLR)", "generator 'data'"}));
+                                      {path.string(), "holds optimizer 'optimizer' (AdamW) but no target",
+                                       "scheduler 'scheduler' (WarmupCosineLR)", "generator 'data'",
+                                       "strict = false skips it"}));
   load_checkpoint<float>(path, {.module = eval_net, .strict = false});
   EXPECT_TRUE(same_dict(nn::state_dict<float>(a.net), nn::state_dict<float>(eval_net)));
 }
@@ -340,6 +349,9 @@ TEST(CheckpointCrashSafety, ProcessKilledMidWriteLeavesPreviousCheckpointIntact)
   ASSERT_EQ(names.size(), 2u);
   EXPECT_EQ(names[0].rfind(".ckpt.safetensors.fec-tmp-" + std::to_string(child) + "-", 0), 0u) << names[0];
   EXPECT_EQ(std::filesystem::file_size(dir / names[0]), 100'000u);
+  // The next successful save of the same checkpoint removes it.
+  save_checkpoint<float>(path, a.checkpoint());
+  EXPECT_EQ(dir.listing(), std::vector<std::string>{"ckpt.safetensors"});
 }
 
 // ---------------------------------------------------------------------------------------
@@ -448,7 +460,7 @@ TEST_F(CheckpointBadInput, WrongModelKeysAreValueErrorNamingFileAndKeys) {
   const auto before = nn::state_dict<float>(narrow);
   EXPECT_TRUE(throws_with<ValueError>(
       [&] { load_checkpoint<float>(path_, {.module = narrow, .strict = false}); },
-      {"load_checkpoint()", path_.string(), "model state does not fit", "mis-shaped keys (7)",
+      {"load_checkpoint()", path_.string(), "module 'model' state does not fit", "mis-shaped keys (7)",
        "fc1.weight (module [16, 6], file [24, 6])"}));
   EXPECT_TRUE(same_dict(before, nn::state_dict<float>(narrow)));
 
@@ -469,7 +481,7 @@ TEST_F(CheckpointBadInput, OptimizerForAnotherParameterCountRollsBackTheModel) {
         load_checkpoint<float>(path_, {.module = t.net, .optimizer = &small, .scheduler = &t.sched,
                                        .generators = {{"data", &t.data}, {"dropout", &t.net.drop.generator()}}});
       },
-      {path_.string(), "optimizer state does not fit", "the optimizer has 2 parameter(s)",
+      {path_.string(), "optimizer 'optimizer' state does not fit", "the optimizer has 2 parameter(s)",
        "group.0.num_params"}));
   EXPECT_TRUE(target_unchanged());
   EXPECT_TRUE(same_dict(small_before, small.state_dict()));
@@ -491,7 +503,7 @@ TEST_F(CheckpointBadInput, SchedulerThatRefusesRollsBackModelAndOptimizer) {
         load_checkpoint<float>(path_, {.module = t.net, .optimizer = &t.opt, .scheduler = &sched2,
                                        .generators = {{"data", &t.data}, {"dropout", &t.net.drop.generator()}}});
       },
-      {path_.string(), "scheduler state does not fit", "base_lr.1: missing"}));
+      {path_.string(), "scheduler 'scheduler' state does not fit", "base_lr.1: missing"}));
   EXPECT_TRUE(target_unchanged());
 }
 
@@ -502,27 +514,27 @@ TEST_F(CheckpointBadInput, CorruptGeneratorEntriesAreParseErrorsNamingFileAndEnt
     const char* expect;
   };
   const std::vector<Case> cases = {
-      {"zero_state", [](RawFile& r) { r.entries["rng.data.state"].bytes.assign(32, std::byte{0}); },
-       "rng.data.state: all four words are zero"},
+      {"zero_state", [](RawFile& r) { r.entries["rng/data/state"].bytes.assign(32, std::byte{0}); },
+       "rng/data/state: all four words are zero"},
       {"wrong_dtype",
-       [](RawFile& r) { r.entries["rng.data.state"].dtype = Dtype::I64; },
-       "rng.data.state: dtype I64, expected U64"},
+       [](RawFile& r) { r.entries["rng/data/state"].dtype = Dtype::I64; },
+       "rng/data/state: dtype I64, expected U64"},
       {"wrong_shape",
        [](RawFile& r) {
-         auto& e = r.entries["rng.dropout.state"];
+         auto& e = r.entries["rng/dropout/state"];
          e.shape = {2, 2};
        },
-       "rng.dropout.state: shape [2, 2], expected [4]"},
-      {"bad_bool", [](RawFile& r) { r.entries["rng.data.has_spare_normal"].bytes = {std::byte{2}}; },
+       "rng/dropout/state: shape [2, 2], expected [4]"},
+      {"bad_bool", [](RawFile& r) { r.entries["rng/data/has_spare_normal"].bytes = {std::byte{2}}; },
        "BOOL element 0 has byte value 2"},
-      {"missing_field", [](RawFile& r) { r.entries.erase("rng.data.spare_normal"); },
-       "rng.data.spare_normal: missing"},
+      {"missing_field", [](RawFile& r) { r.entries.erase("rng/data/spare_normal"); },
+       "rng/data/spare_normal: missing"},
       {"unlisted_generator",
-       [](RawFile& r) { r.entries["rng.extra.state"] = r.entries["rng.data.state"]; },
-       "rng.extra.state: unexpected entry"},
+       [](RawFile& r) { r.entries["rng/extra/state"] = r.entries["rng/data/state"]; },
+       "rng/extra/state: unexpected entry"},
       {"spare_as_float",
-       [](RawFile& r) { r.entries["rng.data.spare_normal"] = {Dtype::F32, {}, bytes_of({1.5f})}; },
-       "rng.data.spare_normal: dtype F32, expected F64"},
+       [](RawFile& r) { r.entries["rng/data/spare_normal"] = {Dtype::F32, {}, bytes_of({1.5f})}; },
+       "rng/data/spare_normal: dtype F32, expected F64"},
   };
   for (const Case& c : cases) {
     SCOPED_TRACE(c.name);
@@ -549,7 +561,8 @@ TEST_F(CheckpointBadInput, MalformedEntriesAndMetadataAreParseErrors) {
   const std::vector<Case> cases = {
       {"no_metadata", [](RawFile& r) { r.metadata.clear(); }, "not an fec checkpoint"},
       {"bad_json", [this](RawFile& r) { meta(r) = "{\"format_version\": 1,"; }, "is not valid JSON"},
-      {"newer_format", edit_json([](auto& j) { j["format_version"] = 2; }), "format_version 2 is not supported"},
+      {"newer_format", edit_json([](auto& j) { j["format_version"] = 3; }), "format_version 3 is not supported"},
+      {"format_1", edit_json([](auto& j) { j["format_version"] = 1; }), "format_version 1 is not supported"},
       {"no_fec_version", edit_json([](auto& j) { j.erase("fec_version"); }), "\"fec_version\" must be a string"},
       {"bad_dtype", edit_json([](auto& j) { j["dtype"] = "BF16"; }), "neither F32 nor F64"},
       {"no_step", [](RawFile& r) { r.entries.erase("step"); }, "step: missing"},
@@ -557,14 +570,23 @@ TEST_F(CheckpointBadInput, MalformedEntriesAndMetadataAreParseErrors) {
        "step: -3 is negative"},
       {"step_as_float", [](RawFile& r) { r.entries["step"] = {Dtype::F32, {}, bytes_of({8.0f})}; },
        "step: dtype F32, expected I64"},
-      {"sched_as_float", [](RawFile& r) { r.entries["sched.last_step"] = {Dtype::F32, {}, bytes_of({8.0f})}; },
-       "sched.last_step: dtype F32, expected F64"},
+      {"sched_as_float",
+       [](RawFile& r) { r.entries["sched/scheduler/last_step"] = {Dtype::F32, {}, bytes_of({8.0f})}; },
+       "sched/scheduler/last_step: dtype F32, expected F64"},
       {"model_as_f16",
-       [](RawFile& r) { r.entries["model.fc2.bias"] = {Dtype::F16, {3}, std::vector<std::byte>(6)}; },
-       "model.fc2.bias: dtype F16, expected F32"},
+       [](RawFile& r) { r.entries["module/model/fc2.bias"] = {Dtype::F16, {3}, std::vector<std::byte>(6)}; },
+       "module/model/fc2.bias: dtype F16, expected F32"},
+      {"unlisted_module", [](RawFile& r) { r.entries["module/critic/w"] = r.entries["step"]; },
+       "module/critic/w: unexpected entry (the metadata lists no module 'critic')"},
+      {"no_key", [](RawFile& r) { r.entries["module/model"] = r.entries["step"]; }, "module/model: unexpected entry"},
+      {"listed_tensor_missing", edit_json([](auto& j) { j["tensors"] = nlohmann::json::array({"replay"}); }), "tensor/replay: missing"},
+      {"listed_optimizer_without_state", edit_json([](auto& j) { j["optimizers"]["critic"] = "Adam"; }),
+       "the metadata lists optimizer 'critic' (Adam) but no entry holds its state"},
+      {"bad_name", edit_json([](auto& j) { j["modules"] = nlohmann::json::array({"a/b"}); }), "name 'a/b' must be non-empty"},
+      {"twice_listed", edit_json([](auto& j) { j["modules"] = nlohmann::json::array({"model", "model"}); }), "lists 'model' twice"},
       {"stray_entry", [](RawFile& r) { r.entries["weights"] = r.entries["step"]; }, "weights: unexpected entry"},
-      {"optim_unlisted", edit_json([](auto& j) { j["optimizer"] = nullptr; }),
-       "unexpected entry (the metadata lists no optimizer)"},
+      {"optim_unlisted", edit_json([](auto& j) { j["optimizers"] = nlohmann::json::object(); }),
+       "unexpected entry (the metadata lists no optimizer 'optimizer')"},
   };
   for (const Case& c : cases) {
     SCOPED_TRACE(c.name);
@@ -587,7 +609,8 @@ TEST_F(CheckpointBadInput, OtherScalarTypeAndMissingPartsAreValueErrors) {
         load_checkpoint<float>(path_, {.module = t.net, .optimizer = &t.opt, .scheduler = &t.sched,
                                        .generators = {{"data", &t.data}, {"noise", &extra}}});
       },
-      {path_.string(), "generator 'noise' is not in the checkpoint", "generator 'dropout' but no target"}));
+      {path_.string(), "generator 'noise' was given but the checkpoint holds no generator of that name (it holds: 'data', 'dropout')",
+       "generator 'dropout' but no target"}));
   EXPECT_TRUE(target_unchanged());
 
   // A checkpoint saved without scheduler does not restore one.
@@ -595,7 +618,7 @@ TEST_F(CheckpointBadInput, OtherScalarTypeAndMissingPartsAreValueErrors) {
   save_checkpoint<float>(p, {.module = t.net, .optimizer = &t.opt, .step = 2});
   EXPECT_TRUE(throws_with<ValueError>(
       [&] { load_checkpoint<float>(p, {.module = t.net, .optimizer = &t.opt, .scheduler = &t.sched}); },
-      {p.string(), "a scheduler was given but the checkpoint holds no scheduler state"}));
+      {p.string(), "scheduler 'scheduler' was given but the checkpoint holds no scheduler of that name (it holds: none)"}));
 
   // A plain state dict is not a checkpoint.
   const auto sd = dir_ / "plain.safetensors";
@@ -608,21 +631,21 @@ TEST_F(CheckpointBadInput, BadSaveArgumentsThrowBeforeWriting) {
   Trainer<float>& t = target();
   const auto p = dir_ / "never.safetensors";
   Generator g(1);
-  EXPECT_TRUE(throws_with<ValueError>([&] { save_checkpoint<float>(p, {}); }, {p.string(), ".module is required"}));
+  EXPECT_TRUE(throws_with<ValueError>([&] { save_checkpoint<float>(p, {}); }, {p.string(), "a module is required"}));
   EXPECT_TRUE(throws_with<ValueError>([&] { save_checkpoint<float>(p, {.module = t.net, .step = -1}); },
                                       {"step must be >= 0, got -1"}));
   EXPECT_TRUE(throws_with<ValueError>(
       [&] { save_checkpoint<float>(p, {.module = t.net, .generators = {{"a", &g}, {"a", &g}}}); },
       {"generator name 'a' appears twice"}));
   EXPECT_TRUE(throws_with<ValueError>([&] { save_checkpoint<float>(p, {.module = t.net, .generators = {{"", &g}}}); },
-                                      {"empty name"}));
+                                      {"generator name '' must be non-empty"}));
   EXPECT_TRUE(throws_with<ValueError>(
-      [&] { save_checkpoint<float>(p, {.module = t.net, .generators = {{"n", nullptr}}}); }, {"null pointer"}));
+      [&] { save_checkpoint<float>(p, {.module = t.net, .generators = {{"n", nullptr}}}); }, {"generator 'n' is null"}));
   EXPECT_TRUE(throws_with<ValueError>(
       [&] { save_checkpoint<float>(p, {.module = t.net, .metadata = {{"bad", std::string("\xff\xfe")}}}); },
       {"metadata cannot be written as JSON"}));
   EXPECT_FALSE(std::filesystem::exists(p));
-  EXPECT_TRUE(throws_with<ValueError>([&] { load_checkpoint<float>(path_, {}); }, {".module is required"}));
+  EXPECT_TRUE(throws_with<ValueError>([&] { load_checkpoint<float>(path_, {}); }, {"a module is required"}));
 }
 
 }  // namespace FEC_TEST_UNIT
