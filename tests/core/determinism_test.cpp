@@ -1,14 +1,20 @@
 // tests/core/determinism_test.cpp: the reproducibility promises of DESIGN.md: the same
 // seeded computation gives bitwise-equal values and gradients, and (with OpenMP) results
 // do not depend on the thread count, because every output element is computed by one
-// thread in a fixed order. parallel_for's partition itself is checked here too.
+// thread in a fixed order (and reductions such as conv weight gradients sum in an order
+// fixed by the shapes). parallel_for's partition itself is checked here too. Thread-count
+// comparisons skip without a second thread (support/threads.hpp) instead of comparing a
+// run with itself.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <iostream>
 #include <mutex>
 #include <utility>
 
 #include "fec/core.hpp"
+#include "fec/ops/conv.hpp"
+#include "support/threads.hpp"
 
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
@@ -61,19 +67,10 @@ TEST(Determinism, SameSeedGivesBitwiseEqualValuesAndGradients) {
   EXPECT_FALSE(fec::bitwise_equal(a.values[0], c.values[0]));  // the seed matters
 }
 
-#if defined(FEC_HAS_OPENMP)
-
-/// Runs f under n threads and restores the previous setting.
-template <class F>
-auto with_threads(int n, F f) {
-  const int before = fec::num_threads();
-  fec::set_num_threads(n);
-  auto r = f();
-  fec::set_num_threads(before);
-  return r;
-}
+using fec::testing::with_threads;
 
 TEST(Determinism, ParallelForPartitionIsFixedAndContiguous) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
   std::vector<std::pair<fec::index_t, fec::index_t>> ranges;
   std::mutex mu;
   auto record = [&](fec::index_t lo, fec::index_t hi) {
@@ -111,6 +108,7 @@ TEST(Determinism, ParallelForPartitionIsFixedAndContiguous) {
 
 // Element-wise ops and reductions: one thread vs two, on tensors large enough to split.
 TEST(Determinism, ElementwiseAndReductionsIndependentOfThreadCount) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
   auto compute = [] {
     fec::Generator g(3);
     const Var<float> a(fec::randn<float>({300, 700}, g)), b(fec::randn<float>({700}, g));
@@ -143,6 +141,7 @@ TEST(Determinism, ElementwiseAndReductionsIndependentOfThreadCount) {
 // A whole MLP step (linear, matmul, softmax, reductions and their gradients) and a plain
 // product large enough that kernels::gemm splits C across threads.
 TEST(Determinism, MatmulAndMlpWithShallowDepthIndependentOfThreadCount) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
   auto gemm_only = [] {
     fec::Generator g(4);
     const Var<float> a(fec::randn<float>({512, 64}, g)), b(fec::randn<float>({64, 384}, g));
@@ -161,6 +160,7 @@ TEST(Determinism, MatmulAndMlpWithShallowDepthIndependentOfThreadCount) {
 // into fixed 64-row blocks, so the products, their gradients and a deep linear layer are
 // bitwise equal across thread counts.
 TEST(Determinism, DeepKMatmulAndItsGradientsAreBitwiseEqualAcrossThreadCounts) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
   for (fec::index_t k : {384, 512, 1024}) {
     auto deep = [k] {
       fec::Generator g(5);
@@ -174,6 +174,63 @@ TEST(Determinism, DeepKMatmulAndItsGradientsAreBitwiseEqualAcrossThreadCounts) {
   }
 }
 
-#endif  // FEC_HAS_OPENMP
+// Convolution gradients: the weight (and bias) gradient sums over samples and positions.
+// Per-sample partials are added in sample order and each sample's column blocks in block
+// order, both fixed by the shapes and the workspace limit, so 1 and 2 threads agree
+// bitwise; batches 2 and 3 (a wave of two samples and a remainder) and 1 (GEMMs threaded
+// inside one sample), with one column block and with several.
+struct ConvGrads {
+  std::vector<Tensor<float>> t;  // output, input grad, weight grad, bias grad
+};
+
+template <class Op>
+ConvGrads run_conv(std::uint64_t seed, const fec::Shape& xs, const fec::Shape& ws, fec::index_t bias, Op op) {
+  fec::Generator g(seed);
+  const Var<float> x = fec::param(fec::randn<float>(xs, g)), w = fec::param(fec::randn<float>(ws, g, 0, 0.2));
+  const Var<float> b = fec::param(fec::randn<float>({bias}, g));
+  const Var<float> y = op(x, w, b);
+  y.backward(fec::randn<float>(y.shape(), g));
+  return {{y.value(), x.grad(), w.grad(), b.grad()}};
+}
+
+TEST(Determinism, ConvGradientsAreBitwiseEqualAcrossThreadCounts) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
+  const std::size_t before = fec::conv_workspace_limit();
+  for (std::size_t limit : {fec::kDefaultConvWorkspaceBytes, std::size_t{16} << 10}) {  // one block; several
+    fec::set_conv_workspace_limit(limit);
+    for (fec::index_t batch : {1, 2, 3}) {
+      SCOPED_TRACE("batch " + std::to_string(batch) + ", workspace limit " + std::to_string(limit));
+      auto c1 = [&] {
+        return run_conv(11, {batch, 6, 1201}, {8, 3, 5}, 8, [](const Var<float>& x, const Var<float>& w,
+                                                                 const Var<float>& b) {
+          return fec::conv1d(x, w, b, {.stride = 2, .padding = 2, .groups = 2});
+        });
+      };
+      auto c2 = [&] {
+        return run_conv(12, {batch, 5, 40, 37}, {16, 5, 3, 3}, 16, [](const Var<float>& x, const Var<float>& w,
+                                                                        const Var<float>& b) {
+          return fec::conv2d(x, w, b, {.padding = 1, .dilation = {1, 2}});
+        });
+      };
+      auto c3 = [&] {
+        return run_conv(13, {batch, 4, 6, 14, 13}, {6, 4, 3, 3, 3}, 6, [](const Var<float>& x, const Var<float>& w,
+                                                                            const Var<float>& b) {
+          return fec::conv3d(x, w, b, {.stride = {1, 2, 1}, .padding = 1});
+        });
+      };
+      auto ct = [&] {
+        return run_conv(14, {batch, 8, 17, 19}, {8, 3, 4, 4}, 3, [](const Var<float>& x, const Var<float>& w,
+                                                                      const Var<float>& b) {
+          return fec::conv_transpose2d(x, w, b, {.stride = 2, .padding = 1, .output_padding = 1});
+        });
+      };
+      EXPECT_TRUE(all_bitwise_equal(with_threads(1, c1).t, with_threads(2, c1).t)) << "conv1d";
+      EXPECT_TRUE(all_bitwise_equal(with_threads(1, c2).t, with_threads(2, c2).t)) << "conv2d";
+      EXPECT_TRUE(all_bitwise_equal(with_threads(1, c3).t, with_threads(2, c3).t)) << "conv3d";
+      EXPECT_TRUE(all_bitwise_equal(with_threads(1, ct).t, with_threads(2, ct).t)) << "conv_transpose2d";
+    }
+  }
+  fec::set_conv_workspace_limit(before);
+}
 
 }  // namespace FEC_TEST_UNIT

@@ -12,7 +12,9 @@
 #include "fec/nn/conv.hpp"
 #include "fec/nn/pooling.hpp"
 #include "fec/nn/upsample.hpp"
+#include "support/expect_error.hpp"
 #include "support/gradcheck.hpp"
+#include "support/threads.hpp"
 
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
@@ -246,6 +248,114 @@ TEST(Conv2d, LargePlaneLoweredInBlocksMatchesDirectLoops) {
   }
 }
 
+// ---- backward workspace: blocks of output positions under conv_workspace_limit() -----
+
+/// Restores the workspace limit when a test ends, however it ends.
+struct WorkspaceLimit {
+  std::size_t before = fec::conv_workspace_limit();
+  explicit WorkspaceLimit(std::size_t bytes) { fec::set_conv_workspace_limit(bytes); }
+  ~WorkspaceLimit() { fec::set_conv_workspace_limit(before); }
+};
+
+template <class T, class Op>
+std::vector<Tensor<T>> conv_grads(const Tensor<T>& x, const Tensor<T>& w, const Tensor<T>& b, const Tensor<T>& gy,
+                                  Op op) {
+  const Var<T> xv = fec::param(x.clone()), wv = fec::param(w.clone()), bv = fec::param(b.clone());
+  const Var<T> y = op(xv, wv, bv);
+  y.backward(gy);
+  return {y.value(), xv.grad(), wv.grad(), bv.grad()};
+}
+
+// A conv3d plane whose column buffer is 16.6 MiB per sample (double): under a 1 MiB limit
+// the backward lowers it in blocks of output positions (rows cut mid-way), each worker's
+// workspace stays under the limit, and the gradients equal the one-block ones up to the
+// order of their sums (1e-12 relative in double). conv_transpose2d's forward (this
+// backward-data) and its own gradients too.
+// NOTE: core/allocator.hpp has no live/peak counters on this branch yet; the bound is
+// asserted on conv_backward_plan(), which sizes every buffer conv_backward allocates.
+// Once the counters land, assert peak_bytes - (inputs + outputs) <= the plan here too.
+TEST(ConvBackward, LargePlaneWorkspaceStaysUnderTheLimitAndGradientsMatch) {
+  Generator gen(21);
+  const Tensor<double> x = fec::randn<double>({2, 8, 6, 40, 40}, gen), w = fec::randn<double>({4, 8, 3, 3, 3}, gen);
+  const Tensor<double> b = fec::randn<double>({4}, gen), gy = fec::randn<double>({2, 4, 6, 40, 40}, gen);
+  auto conv = [](const Var<double>& xv, const Var<double>& wv, const Var<double>& bv) {
+    return fec::conv3d(xv, wv, bv, {.padding = 1});
+  };
+  const auto g = fec::ops::detail::conv_geometry<3>(x.shape(), w.shape(), {.padding = 1}, "test");
+  const std::size_t limit = std::size_t{1} << 20;
+  const auto whole = fec::kernels::conv_backward_plan<double>(g, true, std::size_t{1} << 40);
+  ASSERT_EQ(whole.block, g.out_plane());
+  ASSERT_GT(whole.column_bytes, 16 * limit);  // the unbounded buffer: the whole plane
+  const auto plan = fec::kernels::conv_backward_plan<double>(g, true, limit);
+  EXPECT_LT(plan.block, g.out_plane());
+  EXPECT_NE(plan.block % g.out[2], 0) << "blocks should also cut rows";
+  EXPECT_LE(plan.column_bytes + plan.partial_bytes, limit);
+  EXPECT_LE(plan.workspace_bytes(), static_cast<std::size_t>(fec::num_threads()) * limit);
+  EXPECT_EQ(plan.partial_bytes, std::size_t{4 * 8 * 27} * sizeof(double));
+
+  std::vector<Tensor<double>> one, blocked;
+  {
+    const WorkspaceLimit big(whole.column_bytes + whole.partial_bytes);
+    one = conv_grads(x, w, b, gy, conv);
+  }
+  {
+    const WorkspaceLimit small(limit);
+    blocked = conv_grads(x, w, b, gy, conv);
+  }
+  for (std::size_t i = 0; i < one.size(); ++i)
+    EXPECT_TRUE(fec::testing::allclose(blocked[i], one[i], 1e-12, 1e-12)) << "tensor " << i;
+
+  // conv_transpose2d: its forward is the backward-data pass, its weight gradient the
+  // backward-weight pass (input and output gradient swapped).
+  const Tensor<double> xt = fec::randn<double>({3, 6, 45, 47}, gen), wt = fec::randn<double>({6, 5, 4, 4}, gen);
+  const Tensor<double> bt = fec::randn<double>({5}, gen), gyt = fec::randn<double>({3, 5, 90, 94}, gen);
+  auto tconv = [](const Var<double>& xv, const Var<double>& wv, const Var<double>& bv) {
+    return fec::conv_transpose2d(xv, wv, bv, {.stride = 2, .padding = 1});
+  };
+  const auto gt = fec::ops::detail::conv_transpose_geometry<2>(xt.shape(), wt.shape(), {.stride = 2, .padding = 1}, "test");
+  const std::size_t tlimit = 64 << 10;
+  EXPECT_LT(fec::kernels::conv_backward_plan<double>(gt, false, tlimit).block, gt.out_plane());
+  std::vector<Tensor<double>> tone, tblocked;
+  {
+    const WorkspaceLimit big(std::size_t{1} << 30);
+    tone = conv_grads(xt, wt, bt, gyt, tconv);
+  }
+  {
+    const WorkspaceLimit small(tlimit);
+    tblocked = conv_grads(xt, wt, bt, gyt, tconv);
+  }
+  for (std::size_t i = 0; i < tone.size(); ++i)
+    EXPECT_TRUE(fec::testing::allclose(tblocked[i], tone[i], 1e-12, 1e-12)) << "transposed, tensor " << i;
+}
+
+// Float: the blocked sums stay within 1e-6 of |reference| + RMS(reference) (a different
+// summation order, not different arithmetic).
+TEST(ConvBackward, BlockedFloatGradientsMatchOneBlock) {
+  Generator gen(22);
+  const Tensor<float> x = fec::randn<float>({3, 16, 50, 61}, gen), w = fec::randn<float>({8, 16, 3, 3}, gen);
+  const Tensor<float> b = fec::randn<float>({8}, gen), gy = fec::randn<float>({3, 8, 25, 31}, gen);
+  auto conv = [](const Var<float>& xv, const Var<float>& wv, const Var<float>& bv) {
+    return fec::conv2d(xv, wv, bv, {.stride = 2, .padding = 1});
+  };
+  std::vector<Tensor<float>> one, blocked;
+  {
+    const WorkspaceLimit big(std::size_t{1} << 30);
+    one = conv_grads(x, w, b, gy, conv);
+  }
+  {
+    const WorkspaceLimit small(48 << 10);  // 144 positions' columns: the 256-position floor
+    blocked = conv_grads(x, w, b, gy, conv);
+  }
+  for (std::size_t i = 0; i < one.size(); ++i)
+    EXPECT_TRUE(fec::testing::close_to_reference(blocked[i], one[i], 1e-6)) << "tensor " << i;
+}
+
+TEST(ConvBackward, WorkspaceLimitMustBePositive) {
+  EXPECT_TRUE(fec::testing::throws_with<fec::ValueError>([] { fec::set_conv_workspace_limit(0); },
+                                                         {"set_conv_workspace_limit()", "bytes must be >= 1", "0"}));
+  EXPECT_EQ(fec::conv_workspace_limit(), fec::kDefaultConvWorkspaceBytes);
+}
+
 // ---- gradient checks in double -------------------------------------------------------
 
 TEST(ConvGradcheck, Conv1dFunctional) {
@@ -376,6 +486,7 @@ TEST(ConvModule, StateNamesAndCopies) {
 // ---- threads and determinism --------------------------------------------------------
 
 TEST(ConvThreads, SameResultWithOneOrMoreThreads) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
   Generator g(8);
   const Tensor<float> x = fec::randn<float>({4, 3, 9, 8}, g), gy = fec::randn<float>({4, 5, 5, 4}, g);
   nn::Conv2d<float> c({.in = 3, .out = 5, .kernel = 3, .stride = 2, .padding = 1}, g);
@@ -390,8 +501,8 @@ TEST(ConvThreads, SameResultWithOneOrMoreThreads) {
   };
   const auto one = run(1), two = run(2), two_again = run(2);
   fec::set_num_threads(before);
-  for (std::size_t i = 0; i < one.size(); ++i) {
-    EXPECT_TRUE(fec::testing::allclose(two[i], one[i], 1e-6)) << "tensor " << i;
+  for (std::size_t i = 0; i < one.size(); ++i) {  // weight and bias gradients included
+    EXPECT_TRUE(fec::bitwise_equal(two[i], one[i])) << "tensor " << i;
     EXPECT_TRUE(fec::bitwise_equal(two[i], two_again[i])) << "tensor " << i;
   }
 }

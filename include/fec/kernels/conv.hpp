@@ -1,24 +1,64 @@
 // fec/kernels/conv.hpp: convolution forward and backward on raw contiguous buffers, no
 // autograd. Lowered to kernels::gemm through vol2col (kernels/im2col.hpp): per sample,
-// group and cache-sized block of output rows, Y_g = W_g * col_g (+ bias),
+// group and block of output positions, Y_g = W_g * col_g (+ bias),
 // dCol_g = W_g^T dY_g (then col2vol), dW_g += dY_g col_g^T.
 // A 1x1(x1) convolution with stride 1 and no padding skips the column buffer: the sample
 // itself is the [C_in, P] matrix. The same three kernels give the transposed convolution
 // (its forward is this backward-data, see ops/conv.hpp).
 //
-// Threads: with at least one sample per thread the batch is split into one contiguous
-// chunk per thread and each GEMM runs serially inside it; with fewer samples they run one
-// after another and Eigen threads each GEMM. Weight gradients of chunks are summed in
-// chunk order, so a result depends only on the inputs and the thread count.
+// Threads: with at least two samples and two threads, samples run in parallel (one
+// sample per worker at a time, serial GEMMs inside); otherwise they run one after another
+// and kernels::gemm threads each GEMM over its fixed 64-row blocks. The weight gradient is
+// the sum of per-sample gradients dW_n, each computed on its own and added to dW in sample
+// order (dW = ((dW_0 + dW_1) + dW_2) ...), and each dW_n sums its column blocks in block
+// order; the blocks depend on the shapes and conv_workspace_limit() only, so dW is bitwise
+// the same for any thread count. Every other output element has one writer.
+//
+// Workspace: the backward pass lowers a sample in blocks of output positions so that each
+// worker's column buffer plus its weight-gradient partial stays under
+// conv_workspace_limit() bytes (default kDefaultConvWorkspaceBytes; see
+// conv_backward_plan()), whatever the plane. The forward blocks whole output rows near kColumnBlockBytes for
+// cache reuse.
 #pragma once
 
 #include <algorithm>
+#include <cstddef>
 #include <vector>
 
 #include "fec/core/parallel.hpp"
 #include "fec/core/tensor.hpp"
 #include "fec/kernels/gemm.hpp"
 #include "fec/kernels/im2col.hpp"
+
+namespace fec {
+
+/// Default of conv_workspace_limit(): 32 MiB.
+inline constexpr std::size_t kDefaultConvWorkspaceBytes = std::size_t{32} << 20;
+
+namespace detail {
+inline std::size_t& conv_workspace_limit_setting() {
+  static std::size_t bytes = kDefaultConvWorkspaceBytes;
+  return bytes;
+}
+}  // namespace detail
+
+/// The most bytes of workspace one worker of a convolution backward pass (or of a
+/// transposed-convolution forward) uses: its column block plus, for the weight gradient of
+/// a batch, one weight-sized partial. A pass runs at most min(num_threads(), batch)
+/// workers, so it holds at most that many times the limit. The floor is a column block of
+/// kernels::kMinBlockColumns positions (or the whole plane, if smaller) plus the partial,
+/// which a tiny limit cannot go below.
+inline std::size_t conv_workspace_limit() { return detail::conv_workspace_limit_setting(); }
+
+/// Sets conv_workspace_limit(); bytes >= 1. Not thread-safe: set it before running convs.
+/// The column blocks depend on it (and on the shapes), never on the thread count, so
+/// changing it may change the last bits of gradients but not their independence of it.
+inline void set_conv_workspace_limit(std::size_t bytes) {
+  FEC_CHECK(bytes >= 1, ValueError, "set_conv_workspace_limit(): bytes must be >= 1, got ", bytes);
+  detail::conv_workspace_limit_setting() = bytes;
+}
+
+}  // namespace fec
 
 namespace fec::kernels {
 
@@ -76,7 +116,7 @@ void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, 
         const T* col = x + n * xs;  // direct: the sample is the [C_in, P] matrix
         index_t ldb = P;
         if (!direct) {
-          vol2col(g, col, ws.data(), r0, r1);
+          vol2col(g, col, ws.data(), r0 * OW, r1 * OW);
           col = ws.data();
           ldb = cols;
         }
@@ -88,65 +128,103 @@ void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, 
   });
 }
 
+/// How conv_backward() lowers a geometry: `block` output positions per column block
+/// (the last one may be shorter), `workers` samples at a time, and the workspace that
+/// takes (what conv_backward allocates besides its outputs). Blocks depend on the shapes
+/// and the per-worker limit only, never on the thread count, so the weight gradient's
+/// summation order does not either.
+struct ConvBackwardPlan {
+  index_t block = 1;            ///< output positions per column block
+  index_t workers = 1;          ///< samples processed at the same time
+  std::size_t column_bytes = 0; ///< one worker's column buffer
+  std::size_t partial_bytes = 0;///< one worker's weight-gradient partial (0 without dW)
+  std::size_t workspace_bytes() const { return static_cast<std::size_t>(workers) * (column_bytes + partial_bytes); }
+};
+
+template <std::floating_point T>
+ConvBackwardPlan conv_backward_plan(const ConvGeometry& g, bool with_dw, std::size_t limit = conv_workspace_limit()) {
+  ConvBackwardPlan plan;
+  const index_t P = std::max<index_t>(g.out_plane(), 1);
+  const std::size_t col_rows = static_cast<std::size_t>(g.in_channels * g.kernel_volume());
+  plan.partial_bytes = with_dw && g.batch > 1 ? static_cast<std::size_t>(g.out_channels * g.group_k()) * sizeof(T) : 0;
+  if (g.is_pointwise()) {
+    plan.block = P;  // the sample is its own column matrix: no buffer
+  } else {
+    const std::size_t per_column = col_rows * sizeof(T);
+    const std::size_t budget = limit > plan.partial_bytes ? limit - plan.partial_bytes : 0;
+    // At least kMinBlockColumns positions: one-column GEMMs would cost far more than the
+    // memory saved (measured 3x on a 256-channel 3x3 layer with a 512 KiB limit).
+    plan.block = std::clamp<index_t>(static_cast<index_t>(budget / per_column), std::min(kMinBlockColumns, P), P);
+    plan.column_bytes = static_cast<std::size_t>(plan.block) * per_column;
+  }
+  const index_t workers = std::min<index_t>(num_threads(), g.batch);
+  plan.workers = in_parallel_region() || workers < 2 ? 1 : workers;
+  return plan;
+}
+
 /// Gradients of conv_forward from dy [N, C_out, OD, OH, OW]: dx (overwritten) and dw
 /// (overwritten); either may be null. x is read only for dw.
 template <std::floating_point T>
 void conv_backward(const ConvGeometry& g, const T* x, const T* w, const T* dy, T* dx, T* dw) {
   if (!dx && !dw) return;
-  const index_t P = g.out_plane(), K = g.group_k(), cog = g.out_channels / g.groups, OW = g.out[2];
+  const index_t P = g.out_plane(), K = g.group_k(), cog = g.out_channels / g.groups;
   const index_t xs = g.in_channels * g.in_plane(), ys = g.out_channels * P, wsize = g.out_channels * K;
-  // One block per sample here: blocking the backward GEMMs was measured slower (ResNet
-  // stem 7x7/2, N = 8: 200 ms blocked vs 55 ms, one thread), unlike the forward.
-  const index_t R = output_rows(g), rb = std::max<index_t>(R, 1);
   const bool direct = g.is_pointwise();
-  index_t chunks = detail::batch_chunks(g.batch);
-  // Every chunk but the first sums its weight gradient into a buffer of its own; keep
-  // that memory bounded (large-weight layers have small planes and thread well in GEMM).
-  if (dw && chunks > 1 && static_cast<double>(chunks - 1) * wsize * sizeof(T) > 256.0 * (1 << 20)) chunks = 1;
-  std::vector<Tensor<T>> partial(dw ? static_cast<std::size_t>(chunks) : 0);
-  detail::for_each_batch_chunk(g.batch, chunks, [&](index_t chunk, index_t n0, index_t n1) {
-    Tensor<T> ws = direct ? Tensor<T>() : Tensor<T>::empty({g.in_channels * g.kernel_volume() * rb * OW});
-    T* dwc = nullptr;
-    if (dw) {
-      if (chunk == 0) {
-        dwc = dw;
-      } else {
-        partial[chunk] = Tensor<T>::empty({wsize});
-        dwc = partial[chunk].data();
+  const ConvBackwardPlan plan = conv_backward_plan<T>(g, dw != nullptr);
+  const index_t block = plan.block, workers = plan.workers, col_rows = g.in_channels * g.kernel_volume();
+  // dw_n (sample n's weight gradient) goes to dwn: dw itself for sample 0, else a partial.
+  auto sample = [&](index_t n, T* ws, T* dwn) {
+    const T* dyn = dy + n * ys;
+    if (dx && !direct) std::fill_n(dx + n * xs, xs, T(0));
+    for (index_t p0 = 0; p0 < P; p0 += block) {
+      const index_t cols = std::min(P, p0 + block) - p0;
+      if (dx) {  // dCol_g = W_g^T dY_g, then scattered back onto the input
+        T* dcol = direct ? dx + n * xs + p0 : ws;  // direct: dx is the [C_in, P] matrix
+        const index_t ldc = direct ? P : cols;
+        for (index_t grp = 0; grp < g.groups; ++grp)
+          gemm(true, false, K, cols, cog, T(1), w + grp * cog * K, K, dyn + grp * cog * P + p0, P, T(0),
+               dcol + grp * K * ldc, ldc);
+        if (!direct) col2vol_add(g, dcol, dx + n * xs, p0, p0 + cols);
       }
-      std::fill_n(dwc, wsize, T(0));
-    }
-    for (index_t n = n0; n < n1; ++n) {
-      const T* dyn = dy + n * ys;
-      if (dx && !direct) std::fill_n(dx + n * xs, xs, T(0));
-      for (index_t r0 = 0; r0 < R; r0 += rb) {
-        const index_t r1 = std::min(R, r0 + rb), cols = (r1 - r0) * OW;
-        if (dx) {  // dCol_g = W_g^T dY_g, then scattered back onto the input
-          T* dcol = direct ? dx + n * xs : ws.data();
-          const index_t ldc = direct ? P : cols;
-          for (index_t grp = 0; grp < g.groups; ++grp)
-            gemm(true, false, K, cols, cog, T(1), w + grp * cog * K, K, dyn + grp * cog * P + r0 * OW, P, T(0),
-                 dcol + grp * K * ldc, ldc);
-          if (!direct) col2vol_add(g, dcol, dx + n * xs, r0, r1);
+      if (dwn) {  // dW_n,g (+)= dY_g col_g^T, column blocks summed in order
+        const T* col = x + n * xs + p0;  // direct: the sample is the [C_in, P] matrix
+        index_t ldb = P;
+        if (!direct) {
+          vol2col(g, x + n * xs, ws, p0, p0 + cols);
+          col = ws;
+          ldb = cols;
         }
-        if (dw) {  // dW_g += dY_g col_g^T
-          const T* col = x + n * xs;
-          index_t ldb = P;
-          if (!direct) {
-            vol2col(g, col, ws.data(), r0, r1);
-            col = ws.data();
-            ldb = cols;
-          }
-          for (index_t grp = 0; grp < g.groups; ++grp)
-            gemm(false, true, cog, K, cols, T(1), dyn + grp * cog * P + r0 * OW, P, col + grp * K * ldb, ldb, T(1),
-                 dwc + grp * cog * K, K);
-        }
+        for (index_t grp = 0; grp < g.groups; ++grp)
+          gemm(false, true, cog, K, cols, T(1), dyn + grp * cog * P + p0, P, col + grp * K * ldb, ldb,
+               p0 == 0 ? T(0) : T(1), dwn + grp * cog * K, K);
       }
     }
-  });
-  for (index_t c = 1; c < static_cast<index_t>(partial.size()); ++c) {
-    const T* p = partial[c].data();
-    for (index_t i = 0; i < wsize; ++i) dw[i] += p[i];
+  };
+  // Waves of `workers` samples, one per worker, then their partials added to dw in sample
+  // order. One worker: one sample at a time, outside a parallel region, so the GEMMs and
+  // column transforms thread inside it.
+  const index_t col_elems = direct ? 0 : col_rows * block;
+  const bool partials = dw && g.batch > 1;
+  std::vector<Tensor<T>> ws(static_cast<std::size_t>(workers)), partial(partials ? static_cast<std::size_t>(workers) : 0);
+  for (index_t i = 0; i < workers; ++i) {
+    if (!direct) ws[i] = Tensor<T>::empty({col_elems});
+    if (partials) partial[i] = Tensor<T>::empty({wsize});
+  }
+  for (index_t n0 = 0; n0 < g.batch; n0 += workers) {
+    const index_t n1 = std::min(g.batch, n0 + workers);
+    parallel_for(n0, n1, 1, [&](index_t lo, index_t hi) {
+      for (index_t n = lo; n < hi; ++n) {
+        const std::size_t slot = static_cast<std::size_t>(n - n0);
+        sample(n, direct ? nullptr : ws[slot].data(), dw ? (n == 0 ? dw : partial[slot].data()) : nullptr);
+      }
+    });
+    if (!partials) continue;
+    parallel_for(0, wsize, 4096, [&](index_t i0, index_t i1) {
+      for (index_t n = std::max<index_t>(n0, 1); n < n1; ++n) {
+        const T* p = partial[static_cast<std::size_t>(n - n0)].data();
+        for (index_t i = i0; i < i1; ++i) dw[i] += p[i];
+      }
+    });
   }
 }
 

@@ -9,8 +9,9 @@
 // The column buffer of one sample is [C_in * kd * kh * kw, OD * OH * OW], row-major, rows
 // ordered (channel, kd, kh, kw) like the flattened weight [C_out, C_in/groups, kd, kh, kw],
 // so a group's rows are contiguous and the convolution is W_g (C_out/g x K) * col_g. The
-// transforms take a range of output rows (od, oh) so that a large plane is lowered in
-// blocks whose column buffer stays in cache while the GEMM reads it.
+// transforms take a range of output positions, so that a large plane is lowered in blocks:
+// whole output rows in the forward (a block that stays in cache while the GEMM reads it),
+// any positions in the backward (a workspace under conv_workspace_limit()).
 #pragma once
 
 #include <algorithm>
@@ -65,69 +66,75 @@ inline std::pair<index_t, index_t> valid_range(index_t out, index_t n, index_t s
   return {std::min(lo, hi), hi};
 }
 
-/// Calls row_fn(at, src_row, off, lo, hi) for the output rows r = od * OH + oh in [r0, r1)
-/// of kernel tap (kd, kh, kw): `at` = (r - r0) * OW is the row's offset in the column
-/// block, src_row the input row (id, ih) or null when that row is padding, and
-/// src_row[ow*sw + off] the tap's input for output ow, inside the row for ow in [lo, hi).
+/// Calls row_fn(at, src_row, off, a, b, lo, hi) for the output positions p in [p0, p1)
+/// (p = (od * OH + oh) * OW + ow) of kernel tap (kd, kh, kw), one call per output row
+/// (od, oh) they touch: the row's positions ow in [a, b) sit at column entries
+/// at + (ow - a) of the block, src_row is the input row (id, ih) or null when that row is
+/// padding, and src_row[ow*sw + off] is the tap's input for output ow, inside the row for
+/// ow in [lo, hi). Whole rows have a = 0, b = OW; a block may start or end mid-row.
 template <class T, class RowFn>
-void for_each_tap_row(const ConvGeometry& g, index_t kd, index_t kh, index_t kw, index_t r0, index_t r1, T* plane,
+void for_each_tap_row(const ConvGeometry& g, index_t kd, index_t kh, index_t kw, index_t p0, index_t p1, T* plane,
                       RowFn&& row_fn) {
   const index_t D = g.in[0], H = g.in[1], W = g.in[2];
   const index_t OH = g.out[1], OW = g.out[2];
+  if (p1 <= p0 || OW <= 0) return;
   const index_t off_w = kw * g.dilation[2] - g.padding[2];
   const auto [lo, hi] = valid_range(OW, W, g.stride[2], off_w);
-  for (index_t r = r0; r < r1; ++r) {
+  for (index_t r = p0 / OW; r * OW < p1; ++r) {
+    const index_t a = std::max<index_t>(p0 - r * OW, 0), b = std::min<index_t>(p1 - r * OW, OW);
     const index_t od = r / OH, oh = r % OH;
     const index_t id = od * g.stride[0] - g.padding[0] + kd * g.dilation[0];
     const index_t ih = oh * g.stride[1] - g.padding[1] + kh * g.dilation[1];
     const bool inside = id >= 0 && id < D && ih >= 0 && ih < H;
-    row_fn((r - r0) * OW, inside ? plane + (id * H + ih) * W : nullptr, off_w, lo, hi);
+    row_fn(r * OW + a - p0, inside ? plane + (id * H + ih) * W : nullptr, off_w, a, b, lo, hi);
   }
 }
 
 }  // namespace detail
 
-/// Output rows (od, oh) of one sample: the column buffer covers rows [r0, r1) of them, i.e.
-/// (r1 - r0) * OW output positions, so large planes can be lowered in cache-sized blocks.
+/// Output rows (od, oh) of one sample; a column block covers the positions [p0, p1) of
+/// the sample's OD * OH * OW, usually whole rows [r0 * OW, r1 * OW).
 inline index_t output_rows(const ConvGeometry& g) { return g.out[0] * g.out[1]; }
 
-/// col [C_in * kvol, (r1 - r0) * OW] <- one sample x [C_in, D, H, W] for output rows
-/// [r0, r1) (zero where the kernel reads padding). Parallel over column rows unless called
+/// col [C_in * kvol, p1 - p0] <- one sample x [C_in, D, H, W] for the output positions
+/// [p0, p1) (zero where the kernel reads padding). Parallel over column rows unless called
 /// from a parallel region.
 template <class T>
-void vol2col(const ConvGeometry& g, const T* x, T* col, index_t r0, index_t r1) {
-  const index_t kvol = g.kernel_volume(), P = (r1 - r0) * g.out[2], plane = g.in_plane();
-  const index_t KH = g.kernel[1], KW = g.kernel[2], OW = g.out[2], sw = g.stride[2];
+void vol2col(const ConvGeometry& g, const T* x, T* col, index_t p0, index_t p1) {
+  const index_t kvol = g.kernel_volume(), P = p1 - p0, plane = g.in_plane();
+  const index_t KH = g.kernel[1], KW = g.kernel[2], sw = g.stride[2];
   const index_t rows = g.in_channels * kvol;
   parallel_for(0, rows, std::max<index_t>(1, 32768 / std::max<index_t>(P, 1)), [&](index_t q0, index_t q1) {
     for (index_t q = q0; q < q1; ++q) {
       const index_t c = q / kvol, k = q % kvol;
       T* dst = col + q * P;
-      detail::for_each_tap_row(g, k / (KH * KW), (k / KW) % KH, k % KW, r0, r1, x + c * plane,
-                               [&](index_t at, const T* src, index_t off, index_t lo, index_t hi) {
-                                 T* row = dst + at;
+      detail::for_each_tap_row(g, k / (KH * KW), (k / KW) % KH, k % KW, p0, p1, x + c * plane,
+                               [&](index_t at, const T* src, index_t off, index_t a, index_t b, index_t lo,
+                                   index_t hi) {
+                                 T* row = dst + at;  // row[o - a] is output ow = o
                                  if (!src) {
-                                   std::fill_n(row, OW, T(0));
+                                   std::fill_n(row, b - a, T(0));
                                    return;
                                  }
-                                 std::fill_n(row, lo, T(0));
+                                 const index_t vlo = std::clamp(lo, a, b), vhi = std::clamp(hi, vlo, b);
+                                 std::fill_n(row, vlo - a, T(0));
                                  if (sw == 1) {
-                                   std::copy(src + lo + off, src + hi + off, row + lo);
+                                   std::copy(src + vlo + off, src + vhi + off, row + (vlo - a));
                                  } else {
-                                   for (index_t o = lo; o < hi; ++o) row[o] = src[o * sw + off];
+                                   for (index_t o = vlo; o < vhi; ++o) row[o - a] = src[o * sw + off];
                                  }
-                                 std::fill(row + hi, row + OW, T(0));
+                                 std::fill(row + (vhi - a), row + (b - a), T(0));
                                });
     }
   });
 }
 
-/// x [C_in, D, H, W] += the adjoint of vol2col(rows [r0, r1)) applied to col (sums every
-/// tap's column entries back onto the input elements they were read from; padding entries
-/// drop). Parallel over channels (each channel's plane has one writer).
+/// x [C_in, D, H, W] += the adjoint of vol2col(positions [p0, p1)) applied to col (sums
+/// every tap's column entries back onto the input elements they were read from; padding
+/// entries drop). Parallel over channels (each channel's plane has one writer).
 template <class T>
-void col2vol_add(const ConvGeometry& g, const T* col, T* x, index_t r0, index_t r1) {
-  const index_t kvol = g.kernel_volume(), P = (r1 - r0) * g.out[2], plane = g.in_plane();
+void col2vol_add(const ConvGeometry& g, const T* col, T* x, index_t p0, index_t p1) {
+  const index_t kvol = g.kernel_volume(), P = p1 - p0, plane = g.in_plane();
   const index_t KH = g.kernel[1], KW = g.kernel[2], sw = g.stride[2];
   parallel_for(0, g.in_channels, std::max<index_t>(1, 32768 / std::max<index_t>(kvol * P, 1)),
                [&](index_t c0, index_t c1) {
@@ -135,14 +142,17 @@ void col2vol_add(const ConvGeometry& g, const T* col, T* x, index_t r0, index_t 
                    T* xc = x + c * plane;
                    for (index_t k = 0; k < kvol; ++k) {
                      const T* srcrow = col + (c * kvol + k) * P;
-                     detail::for_each_tap_row(g, k / (KH * KW), (k / KW) % KH, k % KW, r0, r1, xc,
-                                              [&](index_t at, T* dst, index_t off, index_t lo, index_t hi) {
+                     detail::for_each_tap_row(g, k / (KH * KW), (k / KW) % KH, k % KW, p0, p1, xc,
+                                              [&](index_t at, T* dst, index_t off, index_t a, index_t b,
+                                                  index_t lo, index_t hi) {
                                                 if (!dst) return;
-                                                const T* s = srcrow + at;
+                                                const T* s = srcrow + at;  // s[o - a] is output ow = o
+                                                const index_t vlo = std::clamp(lo, a, b);
+                                                const index_t vhi = std::clamp(hi, vlo, b);
                                                 if (sw == 1) {
-                                                  for (index_t o = lo; o < hi; ++o) dst[o + off] += s[o];
+                                                  for (index_t o = vlo; o < vhi; ++o) dst[o + off] += s[o - a];
                                                 } else {
-                                                  for (index_t o = lo; o < hi; ++o) dst[o * sw + off] += s[o];
+                                                  for (index_t o = vlo; o < vhi; ++o) dst[o * sw + off] += s[o - a];
                                                 }
                                               });
                    }
