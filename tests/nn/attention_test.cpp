@@ -1,6 +1,8 @@
-// Tests for fec/nn/attention.hpp: scaled_dot_product_attention (masks, causal, scale)
-// and nn::MultiheadAttention (self/cross, batch_first, unbatched, masks, weights) against
-// PyTorch fixtures; gradient checks in double; init; errors; thread independence.
+// Tests for fec/ops/attention.hpp (scaled_dot_product_attention: masks, causal, scale;
+// its row-blocked and materialised paths, kernels/attention.hpp) and fec/nn/attention.hpp
+// (nn::MultiheadAttention: self/cross, kdim/vdim, batch_first, unbatched, masks, weights)
+// against PyTorch fixtures (tests/fixtures/gen_nn_layers.py); gradient checks in double;
+// init; errors; thread independence.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -9,6 +11,7 @@
 #include "fec/nn/attention.hpp"
 #include "layer_fixture.hpp"
 #include "support/gradcheck.hpp"
+#include "support/threads.hpp"
 
 namespace fec {
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
@@ -94,6 +97,132 @@ TEST(ScaledDotProductAttention, CausalAndFullyMaskedRows) {
   z.backward(Tensor<float>::ones({3, 2}));
   EXPECT_EQ(qq.grad().at({0, 0}), 0.f);
   for (float g : qq.grad().span()) EXPECT_TRUE(std::isfinite(g));
+}
+
+// ---- the row-blocked path against the materialised one ----------------------------
+
+/// Output and the three input gradients of one attention call.
+template <class T>
+std::vector<Tensor<T>> sdpa_run(const std::vector<Tensor<T>>& qkvg, AttentionOptions<T> opt, AttentionPath path) {
+  opt.path = path;
+  const Var<T> q = param(qkvg[0].clone()), k = param(qkvg[1].clone()), v = param(qkvg[2].clone());
+  const Var<T> y = scaled_dot_product_attention(q, k, v, opt);
+  y.backward(qkvg[3]);
+  return {y.value(), q.grad(), k.grad(), v.grad()};
+}
+
+/// Max |a - b| / (|b| + RMS(b)) <= tol for every tensor: float sums taken in another
+/// order differ by rounding relative to the tensor's scale, not to a near-zero element.
+template <class T>
+::testing::AssertionResult all_close_to(const std::vector<Tensor<T>>& a, const std::vector<Tensor<T>>& b, double tol) {
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    double sq = 0;
+    for (index_t j = 0; j < b[i].numel(); ++j) sq += double(b[i][j]) * double(b[i][j]);
+    const double rms = std::sqrt(sq / double(std::max<index_t>(b[i].numel(), 1)));
+    auto r = allclose(a[i], b[i], tol, std::max(tol * rms, 1e-300));
+    if (!r) return r << " (tensor " << i << ": 0 output, 1 dq, 2 dk, 3 dv)";
+  }
+  return ::testing::AssertionSuccess();
+}
+
+// Odd sizes with several row blocks (S = 1031 keeps a block at 63 float / 32 double rows),
+// L > S and L < S under causal cuts, broadcast additive and boolean masks and a fully
+// masked query row: the row-blocked path (lse saved, probabilities recomputed) matches
+// the materialised one to rounding: 1e-12 relative in double, 2e-6 of the scale in float.
+template <class T>
+void expect_row_blocked_matches_materialized(double tol) {
+  Generator gen(31);
+  struct Case {
+    index_t l, s, e, ev;
+  };
+  for (const Case c : {Case{157, 1031, 5, 3}, Case{1100, 203, 4, 6}}) {
+    const std::vector<Tensor<T>> qkvg = {randn<T>({2, 3, c.l, c.e}, gen), randn<T>({2, 3, c.s, c.e}, gen),
+                                         randn<T>({2, 3, c.s, c.ev}, gen), randn<T>({2, 3, c.l, c.ev}, gen)};
+    kernels::AttentionGeometry g;
+    g.l = c.l;
+    g.s = c.s;
+    ASSERT_LT(kernels::rows_per_attention_block<T>(g), c.l) << "one block only: the test would not cut rows";
+    const auto additive = AttentionMask<T>::additive(randn<T>({3, 1, c.s}, gen));
+    std::vector<bool> allow(static_cast<std::size_t>(c.l * c.s));
+    for (std::size_t i = 0; i < allow.size(); ++i) allow[i] = (i * 2654435761u) % 7 != 0;
+    for (index_t j = 0; j < c.s; ++j) allow[static_cast<std::size_t>(5 * c.s + j)] = false;  // query 5 sees nothing
+    const auto allowed = AttentionMask<T>::allowed(allow, {c.l, c.s});
+    const std::vector<std::pair<std::string, AttentionOptions<T>>> opts = {
+        {"plain", {}},
+        {"additive", {.mask = &additive, .scale = 0.4}},
+        {"causal", {.is_causal = true}},
+        {"bool + causal", {.mask = &allowed, .is_causal = true}},
+    };
+    for (const auto& [name, opt] : opts) {
+      SCOPED_TRACE(name + ", L = " + std::to_string(c.l) + ", S = " + std::to_string(c.s));
+      const auto blocked = sdpa_run(qkvg, opt, AttentionPath::RowBlocked);
+      const auto full = sdpa_run(qkvg, opt, AttentionPath::Materialized);
+      EXPECT_TRUE(all_close_to(blocked, full, tol));
+      for (const auto& t : blocked)
+        for (T x : t.span()) ASSERT_TRUE(std::isfinite(x));
+      if (name == "bool + causal")
+        for (index_t j = 0; j < c.ev; ++j) EXPECT_EQ(blocked[0].at({1, 2, 5, j}), T(0));
+    }
+  }
+}
+
+TEST(ScaledDotProductAttention, RowBlockedMatchesMaterializedInDouble) {
+  expect_row_blocked_matches_materialized<double>(1e-12);
+}
+
+TEST(ScaledDotProductAttention, RowBlockedMatchesMaterializedInFloat) {
+  expect_row_blocked_matches_materialized<float>(2e-6);
+}
+
+// The default path: materialised while small, row-blocked past 16 MiB of probabilities.
+TEST(ScaledDotProductAttention, AutoPicksThePathBySize) {
+  using fec::detail::attention_materializes;
+  EXPECT_TRUE(attention_materializes<float>(AttentionPath::Auto, 64, 64, 64));
+  EXPECT_TRUE(attention_materializes<float>(AttentionPath::Auto, 1, 2048, 2048));  // 16 MiB exactly
+  EXPECT_FALSE(attention_materializes<float>(AttentionPath::Auto, 1, 2048, 2049));
+  EXPECT_FALSE(attention_materializes<double>(AttentionPath::Auto, 1, 2048, 2048));
+  EXPECT_FALSE(attention_materializes<float>(AttentionPath::Auto, 1, 4096, 4096));
+  EXPECT_FALSE(attention_materializes<float>(AttentionPath::RowBlocked, 1, 4, 4));
+  EXPECT_TRUE(attention_materializes<float>(AttentionPath::Materialized, 1, 4096, 4096));
+  Generator gen(33);
+  const Var<float> q(randn<float>({2, 5, 4}, gen)), k(randn<float>({2, 7, 4}, gen)), v(randn<float>({2, 7, 3}, gen));
+  EXPECT_TRUE(bitwise_equal(scaled_dot_product_attention(q, k, v).value(),
+                            scaled_dot_product_attention(q, k, v, {.path = AttentionPath::Materialized}).value()));
+}
+
+TEST(ScaledDotProductAttention, RowBlockedGradcheck) {
+  Generator gen(34);
+  // S = 1100 in double: 29-row blocks floor at 32, so L = 70 spans three blocks.
+  const Tensor<double> q = randn<double>({1, 70, 3}, gen), k = randn<double>({1, 1100, 3}, gen),
+                       v = randn<double>({1, 1100, 2}, gen);
+  kernels::AttentionGeometry g;
+  g.l = 70;
+  g.s = 1100;
+  ASSERT_LT(kernels::rows_per_attention_block<double>(g), 70);
+  const auto mask = AttentionMask<double>::additive(randn<double>({70, 1100}, gen));
+  for (const AttentionOptions<double>& opt :
+       {AttentionOptions<double>{.mask = &mask, .path = AttentionPath::RowBlocked},
+        AttentionOptions<double>{.is_causal = true, .scale = 0.9, .path = AttentionPath::RowBlocked}}) {
+    EXPECT_TRUE(gradcheck(
+        [&opt](const std::vector<Var<double>>& x) { return scaled_dot_product_attention(x[0], x[1], x[2], opt); },
+        {q, k, v}));
+  }
+}
+
+// The row-blocked backward reads the mask again: it keeps its own copy, so changing the
+// caller's mask tensor after the forward does not change the gradients.
+TEST(ScaledDotProductAttention, RowBlockedBackwardUsesTheMaskOfTheForward) {
+  Generator gen(35);
+  const std::vector<Tensor<double>> qkvg = {randn<double>({2, 9, 3}, gen), randn<double>({2, 11, 3}, gen),
+                                            randn<double>({2, 11, 2}, gen), randn<double>({2, 9, 2}, gen)};
+  Tensor<double> bias = randn<double>({9, 11}, gen);
+  const auto mask = AttentionMask<double>::additive(bias);  // shares bias's storage
+  const auto expected = sdpa_run(qkvg, {.mask = &mask}, AttentionPath::Materialized);
+  const Var<double> q = param(qkvg[0].clone()), k = param(qkvg[1].clone()), v = param(qkvg[2].clone());
+  const Var<double> y = scaled_dot_product_attention(q, k, v, {.mask = &mask, .path = AttentionPath::RowBlocked});
+  bias.fill_(3.0);
+  y.backward(qkvg[3]);
+  EXPECT_TRUE(all_close_to<double>({y.value(), q.grad(), k.grad(), v.grad()}, expected, 1e-12));
 }
 
 TEST(ScaledDotProductAttention, BadInputThrows) {
@@ -207,6 +336,82 @@ TEST(MultiheadAttention, GradcheckInputsAndParameters) {
       {randn<double>({3, 2, 4}, gen), randn<double>({4, 2, 4}, gen), randn<double>({4, 2, 4}, gen), w, b, ow, ob}));
 }
 
+TEST(MultiheadAttention, KdimVdimStateNamesAndInitAreTorchs) {
+  Generator gen(11);
+  nn::MultiheadAttention<double> mha({.embed_dim = 8, .num_heads = 2, .kdim = 5, .vdim = 3}, gen);
+  EXPECT_FALSE(mha.same_embed_dim());
+  EXPECT_FALSE(mha.in_proj_weight().defined());
+  std::vector<std::string> names;
+  std::vector<Shape> shapes;
+  for (const auto& [n, p] : nn::named_parameters<double>(mha)) {
+    names.push_back(n);
+    shapes.push_back(p.shape());
+  }
+  EXPECT_EQ(names, (std::vector<std::string>{"q_proj_weight", "k_proj_weight", "v_proj_weight", "in_proj_bias",
+                                             "out_proj.weight", "out_proj.bias"}));
+  EXPECT_EQ(shapes, (std::vector<Shape>{{8, 8}, {8, 5}, {8, 3}, {24}, {8, 8}, {8}}));
+  // xavier_uniform_ per weight: bound sqrt(6 / (fan_in + fan_out)).
+  const std::vector<std::pair<const nn::Parameter<double>*, double>> bounds = {
+      {&mha.q_proj_weight(), std::sqrt(6.0 / 16)}, {&mha.k_proj_weight(), std::sqrt(6.0 / 13)},
+      {&mha.v_proj_weight(), std::sqrt(6.0 / 11)}};
+  for (const auto& [p, bound] : bounds) {
+    double most = 0;
+    for (double w : p->value().span()) most = std::max(most, std::abs(w));
+    EXPECT_LE(most, bound);
+    EXPECT_GT(most, 0.5 * bound);
+  }
+  // kdim = vdim = embed_dim given explicitly is the packed layout.
+  nn::MultiheadAttention<double> same({.embed_dim = 8, .num_heads = 2, .kdim = 8, .vdim = 8}, gen);
+  EXPECT_TRUE(same.same_embed_dim());
+  EXPECT_EQ(same.in_proj_weight().shape(), (Shape{24, 8}));
+}
+
+TEST(MultiheadAttention, KdimVdimCrossAttentionMatchesTorch) {
+  const Fixture& f = mha_fixture();
+  Generator gen(12);
+  nn::MultiheadAttention<float> mha({.embed_dim = 8, .num_heads = 2, .kdim = 5, .vdim = 3}, gen);
+  nn::load_state_dict(mha, testing::layers::with_prefix(f, "mha_kdim_vdim/state/"), true);
+  const Tensor<float>& kpm_t = fixture_entry(f, "mha_kdim_vdim/key_padding_mask");
+  const auto kpm = AttentionMask<float>::blocked(flags(kpm_t), kpm_t.shape());
+  const Var<float> q = param(fixture_entry(f, "mha_kdim_vdim/query").clone());
+  const Var<float> k = param(fixture_entry(f, "mha_kdim_vdim/key").clone());
+  const Var<float> v = param(fixture_entry(f, "mha_kdim_vdim/value").clone());
+  const auto r = mha.forward_with_weights(q, k, v, nullptr, &kpm);
+  EXPECT_TRUE(allclose(r.output.value(), fixture_entry(f, "mha_kdim_vdim/output"), kRtol));
+  EXPECT_TRUE(allclose(r.weights, fixture_entry(f, "mha_kdim_vdim/weights"), kRtol));
+  r.output.backward(fixture_entry(f, "mha_kdim_vdim/grad_output"));
+  EXPECT_TRUE(allclose(q.grad(), fixture_entry(f, "mha_kdim_vdim/grad_query"), kRtol));
+  EXPECT_TRUE(allclose(k.grad(), fixture_entry(f, "mha_kdim_vdim/grad_key"), kRtol));
+  EXPECT_TRUE(allclose(v.grad(), fixture_entry(f, "mha_kdim_vdim/grad_value"), kRtol));
+  EXPECT_TRUE(testing::layers::parameter_grads_match(mha, f, "mha_kdim_vdim", kRtol));
+  // forward() (no weights: the default attention path) gives the same output.
+  NoGradGuard ng;
+  EXPECT_TRUE(allclose(mha.forward(q, k, v, nullptr, &kpm).value(), fixture_entry(f, "mha_kdim_vdim/output"), kRtol));
+}
+
+TEST(MultiheadAttention, KdimVdimGradcheckInputsAndParameters) {
+  Generator gen(13);
+  nn::MultiheadAttention<double> mha({.embed_dim = 4, .num_heads = 2, .batch_first = true, .kdim = 3, .vdim = 5}, gen);
+  auto with_params = [&mha](const std::vector<Var<double>>& v) {
+    mha.q_proj_weight().var() = v[3];
+    mha.k_proj_weight().var() = v[4];
+    mha.v_proj_weight().var() = v[5];
+    mha.in_proj_bias().var() = v[6];
+    mha.out_proj().weight().var() = v[7];
+    mha.out_proj().bias().var() = v[8];
+  };
+  const auto kpm = AttentionMask<double>::blocked({false, true, false, false, false, false, false, true}, {2, 4});
+  EXPECT_TRUE(gradcheck(
+      [&](const std::vector<Var<double>>& v) {
+        with_params(v);
+        return mha.forward(v[0], v[1], v[2], nullptr, &kpm);
+      },
+      {randn<double>({2, 3, 4}, gen), randn<double>({2, 4, 3}, gen), randn<double>({2, 4, 5}, gen),
+       mha.q_proj_weight().value().clone(), mha.k_proj_weight().value().clone(),
+       mha.v_proj_weight().value().clone(), randn<double>({12}, gen), mha.out_proj().weight().value().clone(),
+       randn<double>({4}, gen)}));
+}
+
 TEST(MultiheadAttention, BadInputThrows) {
   Generator gen(9);
   EXPECT_TRUE(throws_with<ValueError>([&] { nn::MultiheadAttention<float>({.embed_dim = 10, .num_heads = 4}, gen); },
@@ -222,23 +427,33 @@ TEST(MultiheadAttention, BadInputThrows) {
                                       {"MultiheadAttention::forward()", "attn_mask", "(5, 5)", "[4, 5]"}));
   EXPECT_TRUE(throws_with<ShapeError>([&] { mha.forward(x, x, x, nullptr, &bad); },
                                       {"MultiheadAttention::forward()", "key_padding_mask", "[2, 5]"}));
+  nn::MultiheadAttention<float> cross({.embed_dim = 8, .num_heads = 2, .kdim = 3, .vdim = 4}, gen);
+  const Var<float> kx(randn<float>({6, 2, 3}, gen)), vx(randn<float>({6, 2, 4}, gen));
+  EXPECT_TRUE(throws_with<ShapeError>([&] { cross.forward(x, kx, kx); },
+                                      {"MultiheadAttention::forward()", "key dim 3", "value dim 4", "[6, 2, 3]"}));
+  EXPECT_NO_THROW(cross.forward(x, kx, vx));
+  EXPECT_TRUE(throws_with<ValueError>(
+      [&] { nn::MultiheadAttention<float>({.embed_dim = 8, .num_heads = 2, .kdim = -1}, gen); },
+      {"MultiheadAttention", "kdim=-1"}));
 }
 
 TEST(Attention, ResultsDoNotDependOnTheThreadCount) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
   Generator gen(10);
-  const Tensor<float> q = randn<float>({4, 4, 32, 16}, gen), k = randn<float>({4, 4, 40, 16}, gen),
-                      v = randn<float>({4, 4, 40, 16}, gen), g = randn<float>({4, 4, 32, 16}, gen);
-  auto run = [&](int threads) {
-    set_num_threads(threads);
-    const Var<float> qv = param(q.clone()), kv = param(k.clone()), vv = param(v.clone());
-    const Var<float> y = scaled_dot_product_attention(qv, kv, vv, {.is_causal = true});
-    y.backward(g);
-    return std::vector<Tensor<float>>{y.value(), qv.grad(), kv.grad(), vv.grad()};
-  };
-  const int before = num_threads();
-  const auto one = run(1), two = run(2);
-  set_num_threads(before);
-  for (std::size_t i = 0; i < one.size(); ++i) EXPECT_TRUE(bitwise_equal(one[i], two[i])) << i;
+  // 16 slices of 32 x 40 (materialised or row-blocked in one block), one slice of 300 x 700
+  // (row-blocked: several blocks; GEMMs threaded inside the slice).
+  for (const Shape& qs : {Shape{4, 4, 32, 16}, Shape{1, 300, 8}}) {
+    Shape ks = qs;
+    ks[ks.size() - 2] = qs.size() == 4 ? 40 : 700;
+    const Tensor<float> q = randn<float>(qs, gen), k = randn<float>(ks, gen), v = randn<float>(ks, gen),
+                        g = randn<float>(qs, gen);
+    for (AttentionPath path : {AttentionPath::Materialized, AttentionPath::RowBlocked}) {
+      auto run = [&] { return sdpa_run<float>({q, k, v, g}, {.is_causal = true}, path); };
+      const auto one = testing::with_threads(1, run), two = testing::with_threads(2, run);
+      for (std::size_t i = 0; i < one.size(); ++i)
+        EXPECT_TRUE(bitwise_equal(one[i], two[i])) << to_string(qs) << " path " << int(path) << " tensor " << i;
+    }
+  }
 }
 
 }  // namespace FEC_TEST_UNIT
