@@ -1,6 +1,7 @@
 // fec/nn.hpp: the neural-network layers: module machinery, initialisers, Linear,
 // convolutions, pooling, upsampling, normalisation, dropout, embeddings, attention, FiLM,
-// activations and containers.
+// activations and containers. The functional forms come with their modules
+// (fec/ops/conv.hpp, fec/ops/attention.hpp, ...).
 #pragma once
 
 #include "fec/nn/activation.hpp"
@@ -16,3 +17,4 @@
 #include "fec/nn/norm.hpp"
 #include "fec/nn/pooling.hpp"
 #include "fec/nn/upsample.hpp"
+#include "fec/ops/attention.hpp"

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <type_traits>
 
 #include "fec/core.hpp"
 #include "fec/nn/attention.hpp"
@@ -125,10 +126,27 @@ template <class T>
   return ::testing::AssertionSuccess();
 }
 
+Tensor<double> to_double(const Tensor<float>& t) {
+  Tensor<double> out = Tensor<double>::empty(t.shape());
+  for (index_t i = 0; i < t.numel(); ++i) out[i] = t[i];
+  return out;
+}
+
+/// max |a - b| / (|b| + RMS(b)).
+double max_scaled_error(const Tensor<float>& a, const Tensor<double>& b) {
+  double sq = 0, worst = 0;
+  for (index_t i = 0; i < b.numel(); ++i) sq += b[i] * b[i];
+  const double rms = std::sqrt(sq / double(std::max<index_t>(b.numel(), 1)));
+  for (index_t i = 0; i < b.numel(); ++i) worst = std::max(worst, std::abs(a[i] - b[i]) / (std::abs(b[i]) + rms));
+  return worst;
+}
+
 // Odd sizes with several row blocks (S = 1031 keeps a block at 63 float / 32 double rows),
 // L > S and L < S under causal cuts, broadcast additive and boolean masks and a fully
 // masked query row: the row-blocked path (lse saved, probabilities recomputed) matches
-// the materialised one to rounding: 1e-12 relative in double, 2e-6 of the scale in float.
+// the materialised one to rounding: 1e-12 relative in double; in float 1e-5 of the scale
+// (measured up to 3e-6 on dk, a sum over 1100 queries taken in other groupings), and no
+// further from a double reference than twice the materialised path's own float error.
 template <class T>
 void expect_row_blocked_matches_materialized(double tol) {
   Generator gen(31);
@@ -158,10 +176,23 @@ void expect_row_blocked_matches_materialized(double tol) {
       const auto blocked = sdpa_run(qkvg, opt, AttentionPath::RowBlocked);
       const auto full = sdpa_run(qkvg, opt, AttentionPath::Materialized);
       EXPECT_TRUE(all_close_to(blocked, full, tol));
+      if constexpr (std::is_same_v<T, float>) {  // and as accurate as the materialised path
+        std::vector<Tensor<double>> qkvg_d;
+        for (const auto& t : qkvg) qkvg_d.push_back(to_double(t));
+        AttentionMask<double> mask_d;
+        if (opt.mask) mask_d = AttentionMask<double>::additive(to_double(opt.mask->bias()));
+        const auto exact = sdpa_run<double>(
+            qkvg_d, {.mask = opt.mask ? &mask_d : nullptr, .is_causal = opt.is_causal, .scale = opt.scale},
+            AttentionPath::Materialized);
+        for (std::size_t i = 0; i < exact.size(); ++i)
+          EXPECT_LE(max_scaled_error(blocked[i], exact[i]), 2 * max_scaled_error(full[i], exact[i]) + 1e-7)
+              << "tensor " << i;
+      }
       for (const auto& t : blocked)
         for (T x : t.span()) ASSERT_TRUE(std::isfinite(x));
-      if (name == "bool + causal")
+      if (name == "bool + causal") {
         for (index_t j = 0; j < c.ev; ++j) EXPECT_EQ(blocked[0].at({1, 2, 5, j}), T(0));
+      }
     }
   }
 }
@@ -171,16 +202,17 @@ TEST(ScaledDotProductAttention, RowBlockedMatchesMaterializedInDouble) {
 }
 
 TEST(ScaledDotProductAttention, RowBlockedMatchesMaterializedInFloat) {
-  expect_row_blocked_matches_materialized<float>(2e-6);
+  expect_row_blocked_matches_materialized<float>(1e-5);
 }
 
-// The default path: materialised while small, row-blocked past 16 MiB of probabilities.
+// The default path: materialised while a slice takes <= 4 MiB and the call <= 64 MiB.
 TEST(ScaledDotProductAttention, AutoPicksThePathBySize) {
   using fec::detail::attention_materializes;
   EXPECT_TRUE(attention_materializes<float>(AttentionPath::Auto, 64, 64, 64));
-  EXPECT_TRUE(attention_materializes<float>(AttentionPath::Auto, 1, 2048, 2048));  // 16 MiB exactly
-  EXPECT_FALSE(attention_materializes<float>(AttentionPath::Auto, 1, 2048, 2049));
-  EXPECT_FALSE(attention_materializes<double>(AttentionPath::Auto, 1, 2048, 2048));
+  EXPECT_TRUE(attention_materializes<float>(AttentionPath::Auto, 16, 1024, 1024));  // 4 MiB each, 64 in all
+  EXPECT_FALSE(attention_materializes<float>(AttentionPath::Auto, 17, 1024, 1024));
+  EXPECT_FALSE(attention_materializes<float>(AttentionPath::Auto, 1, 1024, 1025));
+  EXPECT_FALSE(attention_materializes<double>(AttentionPath::Auto, 1, 1024, 1024));
   EXPECT_FALSE(attention_materializes<float>(AttentionPath::Auto, 1, 4096, 4096));
   EXPECT_FALSE(attention_materializes<float>(AttentionPath::RowBlocked, 1, 4, 4));
   EXPECT_TRUE(attention_materializes<float>(AttentionPath::Materialized, 1, 4096, 4096));

@@ -16,9 +16,10 @@
 // Under causal masking the blocked path skips keys past the block's last query.
 //
 // Threads: forward work items are (slice, row block), each output row computed by one
-// worker; backward parallelises over slices, each summing its dk and dv over row blocks in
-// block order. Blocks depend on the shapes only, so results are bitwise independent of the
-// thread count.
+// worker. Backward items are (slice, group of row blocks): dq rows have one writer; dk and
+// dv sum each group's blocks in block order and the groups in group order (per-group
+// partials added after each wave of items). Blocks and groups depend on the shapes only,
+// so results are bitwise independent of the thread count.
 #pragma once
 
 #include <algorithm>
@@ -74,13 +75,16 @@ inline constexpr std::size_t kAttentionBlockBytes = 256 * 1024;
 /// Fewest query rows per block (thinner GEMMs lose more than the cache saves).
 inline constexpr index_t kMinAttentionBlockRows = 32;
 
-/// AttentionPath::Auto materialises the probabilities of a call up to this many bytes
-/// (slices * L * S * sizeof(T)) and row-blocks beyond. Measured on one core (float, E = 64,
-/// forward + backward): materialised is faster while they are small (L = S = 512 x 4
-/// slices: 25 vs 30 ms; 64 x 64 x 32 slices: 1.1 vs 1.6 ms: the backward's recompute
-/// dominates), row-blocked once they outgrow the cache (L = S = 2048: 126 vs 186 ms;
-/// 4096: 510 vs 660 ms, causal 250 vs 610 ms).
-inline constexpr std::size_t kAttentionMaterializeBytes = std::size_t{16} << 20;
+/// AttentionPath::Auto materialises the probabilities while one slice's take at most
+/// kAttentionMaterializeSliceBytes (L * S * sizeof(T)) and the whole call's at most
+/// kAttentionMaterializeBytes, and row-blocks beyond. Measured on one core (process CPU
+/// time, float, E = 64, forward + backward): materialised is faster while a slice fits the
+/// cache (64 x 64 x 32 slices: 1.1 vs 1.6 ms; L = S = 512 x 4: 25 vs 30 ms; 1024 x 8:
+/// 229 vs 291 ms: the backward's recompute dominates), row-blocked beyond (L = S = 2048:
+/// 126 vs 186 ms; 4096: 580 vs 710 ms, causal 274 vs 667 ms). The call-wide cap bounds
+/// memory where many small slices would add up (a video U-Net's spatial attention).
+inline constexpr std::size_t kAttentionMaterializeSliceBytes = std::size_t{4} << 20;
+inline constexpr std::size_t kAttentionMaterializeBytes = std::size_t{64} << 20;
 
 /// Query rows per block of the row-blocked path: a function of the shapes only.
 template <class T>
@@ -91,8 +95,20 @@ index_t rows_per_attention_block(const AttentionGeometry& g) {
                              std::max<index_t>(g.l, 1));
 }
 
+/// Query rows per work item of the row-blocked backward: whole row blocks, at least
+/// kAttentionGroupRows, so that one long slice still splits across threads. Each item
+/// but a slice's first sums its key/value gradients into a partial [S, E + Ev].
+inline constexpr index_t kAttentionGroupRows = 256;
+
+template <class T>
+index_t attention_group_rows(const AttentionGeometry& g) {
+  const index_t rb = rows_per_attention_block<T>(g);
+  return rb * ((kAttentionGroupRows + rb - 1) / rb);
+}
+
 /// Workspace the row-blocked path allocates per worker (forward: one block of scores;
-/// backward: two, P and dP), in elements.
+/// backward: two, P and dP, plus the [S, E + Ev] partials when a slice has several
+/// groups), in elements of the score blocks.
 template <class T>
 index_t attention_block_elements(const AttentionGeometry& g) {
   return rows_per_attention_block<T>(g) * g.s;
@@ -243,34 +259,67 @@ void attention_backward(const AttentionGeometry& g, const T* q, const T* k, cons
     });
     return;
   }
-  const index_t rb = rows_per_attention_block<T>(g);
-  parallel_for(0, g.slices, 1, [&](index_t lo, index_t hi) {
-    Tensor<T> pw = Tensor<T>::empty({rb * S});
-    Tensor<T> dpw = dq || dk ? Tensor<T>::empty({rb * S}) : Tensor<T>();
-    for (index_t b = lo; b < hi; ++b) {
-      const T* qb = q + b * L * E;
-      const T* kb = k + b * S * E;
-      const T* vb = v + b * S * Ev;
-      const T* mb = mask.data ? mask.data + mask.offset(b) : nullptr;
-      if (dk) std::fill_n(dk + b * S * E, S * E, T(0));
-      if (dv) std::fill_n(dv + b * S * Ev, S * Ev, T(0));
-      for (index_t i0 = 0; i0 < L; i0 += rb) {
-        const index_t rows = std::min(rb, L - i0), cols = g.causal ? std::min(S, i0 + rows) : S;
-        const T* G = dout + (b * L + i0) * Ev;
-        T* p = pw.data();
-        gemm(false, true, rows, cols, E, scale, qb + i0 * E, E, kb, E, T(0), p, cols);
-        detail::add_mask_rows(p, rows, cols, cols, i0, mb, mask.row_stride, mask.col_stride, g);
-        detail::probabilities_from_lse(p, rows, cols, cols, i0, g, lse + b * L + i0);
-        if (dv) gemm(true, false, cols, Ev, rows, T(1), p, cols, G, Ev, T(1), dv + b * S * Ev, Ev);
-        if (!dq && !dk) continue;
-        T* ds = dpw.data();
-        gemm(false, true, rows, cols, Ev, T(1), G, Ev, vb, Ev, T(0), ds, cols);
-        detail::softmax_backward_rows(ds, p, rows, cols, cols);
-        if (dq) gemm(false, false, rows, E, cols, scale, ds, cols, kb, E, T(0), dq + (b * L + i0) * E, E);
-        if (dk) gemm(true, false, cols, E, rows, scale, ds, cols, qb + i0 * E, E, T(1), dk + b * S * E, E);
-      }
+  // Work items are (slice, group of query rows). An item's dq rows are its own; its dk and
+  // dv contributions (summed over its row blocks in order) go straight into dk/dv for a
+  // slice's first group, else into a partial that is added after the item's wave, in item
+  // order. Groups depend on the shapes only, so the sums do not depend on the threads.
+  const index_t rb = rows_per_attention_block<T>(g), group = attention_group_rows<T>(g);
+  const index_t groups = (L + group - 1) / group, items = g.slices * groups;
+  index_t workers = std::min<index_t>(num_threads(), items);
+  if (workers < 2 || in_parallel_region()) workers = 1;
+  const bool partials = groups > 1 && (dk || dv);
+  std::vector<Tensor<T>> pw(static_cast<std::size_t>(workers)), dpw(pw.size()), pk(pw.size()), pv(pw.size());
+  for (std::size_t w = 0; w < pw.size(); ++w) {
+    pw[w] = Tensor<T>::empty({rb * S});
+    if (dq || dk) dpw[w] = Tensor<T>::empty({rb * S});
+    if (partials && dk) pk[w] = Tensor<T>::empty({S * E});
+    if (partials && dv) pv[w] = Tensor<T>::empty({S * Ev});
+  }
+  auto item = [&](index_t t, std::size_t slot) {
+    const index_t b = t / groups, r0 = (t % groups) * group, r1 = std::min(L, r0 + group);
+    const T* qb = q + b * L * E;
+    const T* kb = k + b * S * E;
+    const T* vb = v + b * S * Ev;
+    const T* mb = mask.data ? mask.data + mask.offset(b) : nullptr;
+    T* dkb = !dk ? nullptr : r0 == 0 ? dk + b * S * E : pk[slot].data();
+    T* dvb = !dv ? nullptr : r0 == 0 ? dv + b * S * Ev : pv[slot].data();
+    if (dkb) std::fill_n(dkb, S * E, T(0));
+    if (dvb) std::fill_n(dvb, S * Ev, T(0));
+    for (index_t i0 = r0; i0 < r1; i0 += rb) {
+      const index_t rows = std::min(rb, r1 - i0), cols = g.causal ? std::min(S, i0 + rows) : S;
+      const T* G = dout + (b * L + i0) * Ev;
+      T* p = pw[slot].data();
+      gemm(false, true, rows, cols, E, scale, qb + i0 * E, E, kb, E, T(0), p, cols);
+      detail::add_mask_rows(p, rows, cols, cols, i0, mb, mask.row_stride, mask.col_stride, g);
+      detail::probabilities_from_lse(p, rows, cols, cols, i0, g, lse + b * L + i0);
+      if (dvb) gemm(true, false, cols, Ev, rows, T(1), p, cols, G, Ev, T(1), dvb, Ev);
+      if (!dq && !dk) continue;
+      T* ds = dpw[slot].data();
+      gemm(false, true, rows, cols, Ev, T(1), G, Ev, vb, Ev, T(0), ds, cols);
+      detail::softmax_backward_rows(ds, p, rows, cols, cols);
+      if (dq) gemm(false, false, rows, E, cols, scale, ds, cols, kb, E, T(0), dq + (b * L + i0) * E, E);
+      if (dkb) gemm(true, false, cols, E, rows, scale, ds, cols, qb + i0 * E, E, T(1), dkb, E);
     }
-  });
+  };
+  for (index_t t0 = 0; t0 < items; t0 += workers) {
+    const index_t t1 = std::min(items, t0 + workers);
+    parallel_for(t0, t1, 1, [&](index_t lo, index_t hi) {
+      for (index_t t = lo; t < hi; ++t) item(t, static_cast<std::size_t>(t - t0));
+    });
+    if (!partials) continue;
+    for (index_t t = t0; t < t1; ++t) {  // partials of later groups, in item order
+      if (t % groups == 0) continue;
+      const index_t b = t / groups;
+      const std::size_t slot = static_cast<std::size_t>(t - t0);
+      auto add = [](T* dst, const T* src, index_t n) {
+        parallel_for(0, n, 16384, [&](index_t i0, index_t i1) {
+          for (index_t i = i0; i < i1; ++i) dst[i] += src[i];
+        });
+      };
+      if (dk) add(dk + b * S * E, pk[slot].data(), S * E);
+      if (dv) add(dv + b * S * Ev, pv[slot].data(), S * Ev);
+    }
+  }
 }
 
 }  // namespace fec::kernels

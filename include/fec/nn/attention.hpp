@@ -3,10 +3,10 @@
 // default) the state is in_proj_weight [3E, E], in_proj_bias [3E], out_proj.weight,
 // out_proj.bias; with a kdim or vdim of its own (cross-attention over keys/values of
 // another width) torch's separate q_proj_weight [E, E], k_proj_weight [E, kdim] and
-// v_proj_weight [E, vdim] replace in_proj_weight. Inputs (L, N, E) with key (S, N, kdim)
-// and value (S, N, vdim), or (N, L, E)... with batch_first, or unbatched (L, E); attn_mask
-// (L, S) or (N * num_heads, L, S), key_padding_mask (N, S); init as torch: xavier_uniform_
-// on the projection weights, zero biases, Linear init for out_proj.
+// v_proj_weight [E, vdim] replace in_proj_weight. Inputs: query (L, N, E), key (S, N, kdim),
+// value (S, N, vdim); batch first with batch_first, or unbatched (L, E); attn_mask (L, S) or
+// (N * num_heads, L, S), key_padding_mask (N, S); init as torch: xavier_uniform_ on the
+// projection weights, zero biases, Linear init for out_proj.
 //
 // The attention itself is fec::scaled_dot_product_attention (ops/attention.hpp), row-blocked
 // unless the weights are asked for (forward_with_weights materialises the probabilities).

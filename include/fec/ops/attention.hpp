@@ -9,8 +9,9 @@
 // blocks of query rows and saves only the per-row log-sum-exp [..., L]; the backward
 // recomputes each block's probabilities from it (one more GEMM). AttentionPath::Materialized
 // keeps the probabilities (L * S per slice); MultiheadAttention uses it when it returns the
-// attention weights. The default, AttentionPath::Auto, materialises small problems (up to
-// 16 MiB of probabilities, where that is faster) and row-blocks the rest.
+// attention weights. The default, AttentionPath::Auto, materialises small problems (where
+// that is faster: up to 4 MiB of probabilities per slice and 64 MiB per call) and
+// row-blocks the rest.
 #pragma once
 
 #include <cmath>
@@ -67,8 +68,8 @@ class AttentionMask {
 /// How scaled_dot_product_attention computes; both give the same results up to rounding
 /// (tested: 1e-12 relative in double), and each is bitwise independent of the thread count.
 enum class AttentionPath {
-  Auto,          ///< Materialized while the call's probabilities take at most
-                 ///< kernels::kAttentionMaterializeBytes (16 MiB), RowBlocked beyond
+  Auto,          ///< Materialized while a slice's probabilities take at most 4 MiB and the
+                 ///< call's 64 MiB (kernels/attention.hpp says why), RowBlocked beyond
   RowBlocked,    ///< saves lse [..., L]; backward recomputes probabilities by row blocks
   Materialized,  ///< saves the probabilities [..., L, S]
 };
@@ -87,8 +88,9 @@ namespace detail {
 template <std::floating_point T>
 bool attention_materializes(AttentionPath path, index_t slices, index_t l, index_t s) {
   if (path != AttentionPath::Auto) return path == AttentionPath::Materialized;
-  const double bytes = static_cast<double>(slices) * static_cast<double>(l) * static_cast<double>(s) * sizeof(T);
-  return bytes <= static_cast<double>(kernels::kAttentionMaterializeBytes);
+  const double slice = static_cast<double>(l) * static_cast<double>(s) * sizeof(T);
+  return slice <= static_cast<double>(kernels::kAttentionMaterializeSliceBytes) &&
+         slice * static_cast<double>(slices) <= static_cast<double>(kernels::kAttentionMaterializeBytes);
 }
 
 /// The attention op. With want_probs (or AttentionPath::Materialized) it also returns the
