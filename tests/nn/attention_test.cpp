@@ -132,21 +132,23 @@ Tensor<double> to_double(const Tensor<float>& t) {
   return out;
 }
 
-/// max |a - b| / (|b| + RMS(b)).
-double max_scaled_error(const Tensor<float>& a, const Tensor<double>& b) {
-  double sq = 0, worst = 0;
-  for (index_t i = 0; i < b.numel(); ++i) sq += b[i] * b[i];
-  const double rms = std::sqrt(sq / double(std::max<index_t>(b.numel(), 1)));
-  for (index_t i = 0; i < b.numel(); ++i) worst = std::max(worst, std::abs(a[i] - b[i]) / (std::abs(b[i]) + rms));
-  return worst;
+/// ||a - b|| / ||b|| (Frobenius): a float result's overall rounding error against a double one.
+double norm_error(const Tensor<float>& a, const Tensor<double>& b) {
+  double d = 0, n = 0;
+  for (index_t i = 0; i < b.numel(); ++i) {
+    d += (a[i] - b[i]) * (a[i] - b[i]);
+    n += b[i] * b[i];
+  }
+  return std::sqrt(d / std::max(n, 1e-300));
 }
 
 // Odd sizes with several row blocks (S = 1031 keeps a block at 63 float / 32 double rows),
 // L > S and L < S under causal cuts, broadcast additive and boolean masks and a fully
 // masked query row: the row-blocked path (lse saved, probabilities recomputed) matches
-// the materialised one to rounding: 1e-12 relative in double; in float 1e-5 of the scale
-// (measured up to 3e-6 on dk, a sum over 1100 queries taken in other groupings), and no
-// further from a double reference than twice the materialised path's own float error.
+// the materialised one to rounding: 1e-12 relative per element in double. In float: 1e-6
+// relative in norm (||a - b|| / ||b||) to the materialised result and to a double
+// reference (both paths measured <= 4.5e-7 from it), and 1e-5 of the scale per element
+// (measured up to 3e-6 on dk, a sum over 1100 queries taken in other groupings).
 template <class T>
 void expect_row_blocked_matches_materialized(double tol) {
   Generator gen(31);
@@ -176,7 +178,7 @@ void expect_row_blocked_matches_materialized(double tol) {
       const auto blocked = sdpa_run(qkvg, opt, AttentionPath::RowBlocked);
       const auto full = sdpa_run(qkvg, opt, AttentionPath::Materialized);
       EXPECT_TRUE(all_close_to(blocked, full, tol));
-      if constexpr (std::is_same_v<T, float>) {  // and as accurate as the materialised path
+      if constexpr (std::is_same_v<T, float>) {  // both as close to a double reference
         std::vector<Tensor<double>> qkvg_d;
         for (const auto& t : qkvg) qkvg_d.push_back(to_double(t));
         AttentionMask<double> mask_d;
@@ -184,9 +186,11 @@ void expect_row_blocked_matches_materialized(double tol) {
         const auto exact = sdpa_run<double>(
             qkvg_d, {.mask = opt.mask ? &mask_d : nullptr, .is_causal = opt.is_causal, .scale = opt.scale},
             AttentionPath::Materialized);
-        for (std::size_t i = 0; i < exact.size(); ++i)
-          EXPECT_LE(max_scaled_error(blocked[i], exact[i]), 2 * max_scaled_error(full[i], exact[i]) + 1e-7)
-              << "tensor " << i;
+        for (std::size_t i = 0; i < exact.size(); ++i) {
+          EXPECT_LE(norm_error(blocked[i], exact[i]), 1e-6) << "tensor " << i;  // measured <= 4.1e-7
+          EXPECT_LE(norm_error(full[i], exact[i]), 1e-6) << "tensor " << i;     // measured <= 4.5e-7
+          EXPECT_LE(norm_error(blocked[i], to_double(full[i])), 1e-6) << "tensor " << i;
+        }
       }
       for (const auto& t : blocked)
         for (T x : t.span()) ASSERT_TRUE(std::isfinite(x));
