@@ -76,4 +76,20 @@ void expect_matches_torch(M& m, const FixtureCase& c, double rtol,
   }
 }
 
+/// A module with no state whose forward is a functional op: lets expect_matches_torch check
+/// the op (the fixture case then has no state and no parameter gradients).
+struct Stateless : nn::Module {
+  std::function<Var<float>(const Var<float>&)> f;
+  Var<float> forward(const Var<float>& x) const { return f(x); }
+  void visit(nn::Visitor<float>&) {}
+};
+
+/// expect_matches_torch for a functional op f(x) (fixtures written through gen_nn_resample.py's Fn).
+inline void expect_op_matches_torch(const FixtureCase& c, const std::function<Var<float>(const Var<float>&)>& f,
+                                    double rtol) {
+  Stateless m;
+  m.f = f;
+  expect_matches_torch(m, c, rtol);
+}
+
 }  // namespace fec::testing

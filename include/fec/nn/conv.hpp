@@ -1,6 +1,9 @@
 // fec/nn/conv.hpp: nn::Conv1d, Conv2d, Conv3d (torch.nn.Conv*d: weight
-// [out, in/groups, k...], bias [out]) and nn::ConvTranspose2d (weight [in, out/groups, kh, kw]),
-// zero padding. Default initialisation as PyTorch's reset_parameters():
+// [out, in/groups, k...], bias [out]) and nn::ConvTranspose1d, 2d, 3d (weight
+// [in, out/groups, k...]), zero padding: amounts, Padding::same / Padding::valid as torch's
+// strings, and `.temporal_padding = TemporalPadding::causal` for Conv1d / Conv3d (a causal
+// video conv: d*(k_t-1) frames of zeros at the front of T, none at the back).
+// Default initialisation as PyTorch's reset_parameters():
 // weight kaiming_uniform_(a = sqrt(5)) = U(-1/sqrt(fan_in), 1/sqrt(fan_in)) and bias
 // U(-1/sqrt(fan_in), 1/sqrt(fan_in)), fan_in = weight.size(1) * prod(kernel).
 // The modules call the functional forms of ops/conv.hpp.
@@ -21,10 +24,12 @@ struct ConvOptions {
   index_t out = 0;
   ExpandingArray<D> kernel{};
   ExpandingArray<D> stride = 1;
-  ExpandingArray<D> padding = 0;
+  ConvPadding<D> padding = 0;
   ExpandingArray<D> dilation = 1;
   index_t groups = 1;
   bool bias = true;
+  /// fec's addition: causal padding of T (Conv3d) or L (Conv1d).
+  TemporalPadding temporal_padding = TemporalPadding::as_padding;
 };
 
 /// Options of ConvTranspose{D}d, in torch's order.
@@ -101,6 +106,7 @@ class ConvNd : public Module {
     const char* name = detail::conv_name<D>(false);
     const Shape w = detail::conv_weight_shape<D>(name, opt.in, opt.out, opt.kernel, opt.groups, false);
     ops::detail::check_window_params<D>(name, opt.stride, opt.padding, opt.dilation);
+    ops::detail::check_conv_padding<D>(name, opt.stride, opt.padding, opt.temporal_padding);
     detail::conv_default_init(weight_, bias_, w, opt.out, opt.bias, gen);
   }
 
@@ -117,7 +123,9 @@ class ConvNd : public Module {
   }
 
   /// The functional arguments this module passes to conv{D}d().
-  ConvParams<D> params() const { return {options_.stride, options_.padding, options_.dilation, options_.groups}; }
+  ConvParams<D> params() const {
+    return {options_.stride, options_.padding, options_.dilation, options_.groups, options_.temporal_padding};
+  }
   const Options& options() const { return options_; }
   Parameter<T>& weight() { return weight_; }
   Parameter<T>& bias() { return bias_; }
@@ -137,26 +145,27 @@ using Conv2d = ConvNd<2, T>;
 template <std::floating_point T = float>
 using Conv3d = ConvNd<3, T>;
 
-/// Transposed convolution over two spatial dimensions (torch.nn.ConvTranspose2d).
-template <std::floating_point T = float>
-class ConvTranspose2d : public Module {
+/// Transposed convolution over D spatial dimensions (torch.nn.ConvTranspose{1,2,3}d); use
+/// the aliases ConvTranspose1d, ConvTranspose2d, ConvTranspose3d.
+template <std::size_t D, std::floating_point T = float>
+class ConvTransposeNd : public Module {
  public:
-  using Options = ConvTransposeOptions<2>;
+  using Options = ConvTransposeOptions<D>;
 
-  ConvTranspose2d() = default;
+  ConvTransposeNd() = default;
   /// PyTorch's default initialisation from `gen`.
-  ConvTranspose2d(const Options& opt, Generator& gen) : options_(opt) {
-    const char* name = detail::conv_name<2>(true);
-    const Shape w = detail::conv_weight_shape<2>(name, opt.in, opt.out, opt.kernel, opt.groups, true);
-    ops::detail::check_window_params<2>(name, opt.stride, opt.padding, opt.dilation);
-    ops::detail::check_output_padding<2>(name, opt.output_padding, opt.stride, opt.dilation);
+  ConvTransposeNd(const Options& opt, Generator& gen) : options_(opt) {
+    const char* name = detail::conv_name<D>(true);
+    const Shape w = detail::conv_weight_shape<D>(name, opt.in, opt.out, opt.kernel, opt.groups, true);
+    ops::detail::check_window_params<D>(name, opt.stride, opt.padding, opt.dilation);
+    ops::detail::check_output_padding<D>(name, opt.output_padding, opt.stride, opt.dilation);
     detail::conv_default_init(weight_, bias_, w, opt.out, opt.bias, gen);
   }
 
-  /// x (N, in, H, W) -> (N, out, (H-1)*stride - 2*padding + dilation*(k-1) + output_padding + 1, ...)
+  /// x (N, in, spatial...) -> (N, out, (in-1)*stride - 2*padding + dilation*(k-1) + output_padding + 1, ...)
   Var<T> forward(const Var<T>& x) const {
-    return ops::detail::conv_transpose_nd<2>(x, weight_.var(), bias_.defined() ? &bias_.var() : nullptr, params(),
-                                             detail::conv_forward_name<2>(true));
+    return ops::detail::conv_transpose_nd<D>(x, weight_.var(), bias_.defined() ? &bias_.var() : nullptr, params(),
+                                             detail::conv_forward_name<D>(true));
   }
   Var<T> operator()(const Var<T>& x) const { return forward(x); }
 
@@ -165,8 +174,8 @@ class ConvTranspose2d : public Module {
     v.parameter("bias", bias_);
   }
 
-  /// The functional arguments this module passes to conv_transpose2d().
-  ConvTranspose2dParams params() const {
+  /// The functional arguments this module passes to conv_transpose{D}d().
+  ConvTransposeParams<D> params() const {
     return {options_.stride, options_.padding, options_.output_padding, options_.dilation, options_.groups};
   }
   const Options& options() const { return options_; }
@@ -180,5 +189,12 @@ class ConvTranspose2d : public Module {
   Parameter<T> weight_;
   Parameter<T> bias_;
 };
+
+template <std::floating_point T = float>
+using ConvTranspose1d = ConvTransposeNd<1, T>;
+template <std::floating_point T = float>
+using ConvTranspose2d = ConvTransposeNd<2, T>;
+template <std::floating_point T = float>
+using ConvTranspose3d = ConvTransposeNd<3, T>;
 
 }  // namespace fec::nn

@@ -1,5 +1,6 @@
 // fec/nn/pooling.hpp: the pooling modules, stateless wrappers around ops/pooling.hpp with
-// torch.nn's names and defaults: MaxPool2d, AvgPool2d (stride = kernel unless given,
+// torch.nn's names and defaults: MaxPool1d / 2d / 3d (forward_with_indices() is torch's
+// return_indices=True), AvgPool1d / 2d / 3d (stride = kernel unless given,
 // count_include_pad = true), AdaptiveAvgPool1d / 2d / 3d (PyTorch's uneven-bin rule; the
 // 1-D one is FEC's temporal binning of T frame embeddings into B bins, paper Sec. III-B).
 #pragma once
@@ -11,33 +12,83 @@
 
 namespace fec::nn {
 
-/// torch.nn.MaxPool2d: `nn::MaxPool2d<float> pool({.kernel = 3, .stride = 2, .padding = 1});`
 namespace detail {
 
 /// Validates pooling options when a module is built (shapes come at forward): the window
-/// geometry on a plane just large enough for the dilated kernel.
-inline void check_pool_options(const char* name, const ExpandingArray<2>& kernel, const ExpandingArray<2>& stride,
-                               const ExpandingArray<2>& padding, const ExpandingArray<2>& dilation, bool ceil_mode) {
-  const index_t h = (kernel.is_set() ? kernel[0] : 1) * std::max<index_t>(dilation[0], 1);
-  const index_t w = (kernel.is_set() ? kernel[1] : 1) * std::max<index_t>(dilation[1], 1);
-  ops::detail::pool_geometry<2>({1, 1, h, w}, kernel, stride, padding, dilation, ceil_mode, name);
+/// geometry on a volume just large enough for the dilated kernel.
+template <std::size_t D>
+void check_pool_options(const char* name, const ExpandingArray<D>& kernel, const ExpandingArray<D>& stride,
+                        const ExpandingArray<D>& padding, const ExpandingArray<D>& dilation, bool ceil_mode) {
+  Shape probe{1, 1};
+  for (std::size_t i = 0; i < D; ++i) probe.push_back((kernel.is_set() ? kernel[i] : 1) * std::max<index_t>(dilation[i], 1));
+  ops::detail::pool_geometry<D>(probe, kernel, stride, padding, dilation, ceil_mode, name);
+}
+
+template <std::size_t D>
+constexpr const char* pool_name(bool max, bool forward) {
+  if (max) {
+    if (forward) return D == 1 ? "MaxPool1d::forward()" : D == 2 ? "MaxPool2d::forward()" : "MaxPool3d::forward()";
+    return D == 1 ? "MaxPool1d" : D == 2 ? "MaxPool2d" : "MaxPool3d";
+  }
+  if (forward) return D == 1 ? "AvgPool1d::forward()" : D == 2 ? "AvgPool2d::forward()" : "AvgPool3d::forward()";
+  return D == 1 ? "AvgPool1d" : D == 2 ? "AvgPool2d" : "AvgPool3d";
 }
 
 }  // namespace detail
 
-/// torch.nn.MaxPool2d: `nn::MaxPool2d<float> pool({.kernel = 3, .stride = 2, .padding = 1});`
-template <std::floating_point T = float>
-class MaxPool2d : public Module {
+/// torch.nn.MaxPool{1,2,3}d: `nn::MaxPool2d<float> pool({.kernel = 3, .stride = 2, .padding = 1});`
+template <std::size_t D, std::floating_point T = float>
+class MaxPoolNd : public Module {
  public:
-  using Options = MaxPool2dParams;
+  using Options = MaxPoolParams<D>;
 
-  MaxPool2d() = default;
-  explicit MaxPool2d(const Options& opt) : options_(opt) {
-    detail::check_pool_options("MaxPool2d", opt.kernel, opt.stride, opt.padding, opt.dilation, opt.ceil_mode);
+  MaxPoolNd() = default;
+  explicit MaxPoolNd(const Options& opt) : options_(opt) {
+    detail::check_pool_options<D>(detail::pool_name<D>(true, false), opt.kernel, opt.stride, opt.padding, opt.dilation,
+                                  opt.ceil_mode);
   }
 
-  /// x (N,C,H,W) -> (N,C,H',W')
-  Var<T> forward(const Var<T>& x) const { return ops::detail::max_pool2d_op(x, options_, "MaxPool2d::forward()"); }
+  /// x (N,C,spatial...) -> (N,C,spatial'...)
+  Var<T> forward(const Var<T>& x) const {
+    return ops::detail::max_pool_op<D>(x, options_, detail::pool_name<D>(true, true));
+  }
+  Var<T> operator()(const Var<T>& x) const { return forward(x); }
+  /// torch's return_indices=True: the output and each maximum's flat index in its plane.
+  MaxPoolWithIndices<T> forward_with_indices(const Var<T>& x) const {
+    return ops::detail::max_pool_with_indices_op<D>(x, options_, detail::pool_name<D>(true, true));
+  }
+  void visit(Visitor<T>&) {}
+  const Options& options() const { return options_; }
+
+ private:
+  Options options_;
+};
+
+template <std::floating_point T = float>
+using MaxPool1d = MaxPoolNd<1, T>;
+template <std::floating_point T = float>
+using MaxPool2d = MaxPoolNd<2, T>;
+template <std::floating_point T = float>
+using MaxPool3d = MaxPoolNd<3, T>;
+
+/// torch.nn.AvgPool{1,2,3}d: `nn::AvgPool2d<float> pool({.kernel = 2});`
+template <std::size_t D, std::floating_point T = float>
+class AvgPoolNd : public Module {
+ public:
+  using Options = AvgPoolParams<D>;
+
+  AvgPoolNd() = default;
+  explicit AvgPoolNd(const Options& opt) : options_(opt) {
+    detail::check_pool_options<D>(detail::pool_name<D>(false, false), opt.kernel, opt.stride, opt.padding,
+                                  ExpandingArray<D>(1), opt.ceil_mode);
+    FEC_CHECK(!opt.divisor_override || *opt.divisor_override != 0, ValueError, detail::pool_name<D>(false, false),
+              ": divisor_override must be non-zero");
+  }
+
+  /// x (N,C,spatial...) -> (N,C,spatial'...)
+  Var<T> forward(const Var<T>& x) const {
+    return ops::detail::avg_pool_op<D>(x, options_, detail::pool_name<D>(false, true));
+  }
   Var<T> operator()(const Var<T>& x) const { return forward(x); }
   void visit(Visitor<T>&) {}
   const Options& options() const { return options_; }
@@ -46,28 +97,12 @@ class MaxPool2d : public Module {
   Options options_;
 };
 
-/// torch.nn.AvgPool2d: `nn::AvgPool2d<float> pool({.kernel = 2});`
 template <std::floating_point T = float>
-class AvgPool2d : public Module {
- public:
-  using Options = AvgPool2dParams;
-
-  AvgPool2d() = default;
-  explicit AvgPool2d(const Options& opt) : options_(opt) {
-    detail::check_pool_options("AvgPool2d", opt.kernel, opt.stride, opt.padding, ExpandingArray<2>(1), opt.ceil_mode);
-    FEC_CHECK(!opt.divisor_override || *opt.divisor_override != 0, ValueError,
-              "AvgPool2d: divisor_override must be non-zero");
-  }
-
-  /// x (N,C,H,W) -> (N,C,H',W')
-  Var<T> forward(const Var<T>& x) const { return ops::detail::avg_pool2d_op(x, options_, "AvgPool2d::forward()"); }
-  Var<T> operator()(const Var<T>& x) const { return forward(x); }
-  void visit(Visitor<T>&) {}
-  const Options& options() const { return options_; }
-
- private:
-  Options options_;
-};
+using AvgPool1d = AvgPoolNd<1, T>;
+template <std::floating_point T = float>
+using AvgPool2d = AvgPoolNd<2, T>;
+template <std::floating_point T = float>
+using AvgPool3d = AvgPoolNd<3, T>;
 
 /// Options of AdaptiveAvgPool{D}d: the number of bins per spatial dimension.
 template <std::size_t D>

@@ -1,30 +1,84 @@
 // fec/ops/conv.hpp: differentiable convolutions with torch.nn.functional's semantics:
 // conv1d / conv2d / conv3d (stride, zero padding, dilation, groups, optional bias) and
-// conv_transpose2d (plus output_padding). Weights are laid out as in PyTorch:
+// conv_transpose1d / 2d / 3d (plus output_padding). Weights are laid out as in PyTorch:
 // conv [C_out, C_in/groups, k...], transposed conv [C_in, C_out/groups, k...].
+// Padding is a number per dimension, or torch's strings `Padding::same` (stride 1 only;
+// total d*(k-1) split floor-left / ceil-right, so an odd total pads one more at the end)
+// and `Padding::valid` (none); `TemporalPadding::causal` pads the first spatial
+// dimension (T of NCTHW, L of NCL) by d*(k-1) at the front only (a causal video conv).
 //
-// Forward and backward lower to kernels/conv.hpp (vol2col + GEMM). A transposed
-// convolution is the adjoint of the convolution that maps its output back to its input,
-// so its forward is that convolution's backward-data, its input gradient that
-// convolution's forward, and its weight gradient the convolution's weight gradient with
-// the roles of input and output gradient swapped.
+// Forward and backward lower to kernels/conv.hpp (vol2col + GEMM), whose padding is
+// symmetric: an asymmetric padding ('same' with an odd total, causal) runs the symmetric
+// part in the kernel and zero-pads the rest explicitly first (ops/pad.hpp), whose backward
+// crops the gradient. A transposed convolution is the adjoint of the convolution that maps
+// its output back to its input, so its forward is that convolution's backward-data, its
+// input gradient that convolution's forward, and its weight gradient the convolution's
+// weight gradient with the roles of input and output gradient swapped.
 #pragma once
 
+#include <optional>
+#include <ostream>
+#include <string>
 #include <type_traits>
 
 #include "fec/kernels/conv.hpp"
 #include "fec/ops/detail.hpp"
 #include "fec/ops/expanding_array.hpp"
+#include "fec/ops/pad.hpp"
 
 namespace fec {
 
-/// torch.nn.functional.conv{1,2,3}d's keyword arguments (padding is zero padding).
+/// torch's padding strings for convolutions: `.padding = fec::Padding::same`.
+enum class Padding { same, valid };
+
+/// How a convolution pads its first spatial dimension (T of (N,C,T,H,W), L of (N,C,L)):
+/// as `padding` says, or causally: dilation * (kernel - 1) zeros at the front, none at the
+/// back, so output frame t sees input frames <= t only.
+enum class TemporalPadding { as_padding, causal };
+
+/// A convolution's zero padding: one number for every spatial dimension (`.padding = 1`),
+/// one per dimension (`.padding = {0, 1, 1}`), or Padding::same / Padding::valid. Reads as
+/// the ExpandingArray of explicit amounts (zero for same / valid until resolved against the
+/// kernel, see resolve_conv_padding).
+template <std::size_t D>
+class ConvPadding : public ExpandingArray<D> {
+ public:
+  ConvPadding() : ExpandingArray<D>(0) {}
+  ConvPadding(index_t v) : ExpandingArray<D>(v) {}  // NOLINT: `.padding = 1`
+  ConvPadding(std::initializer_list<index_t> list) : ExpandingArray<D>(list) {}
+  ConvPadding(const std::array<index_t, D>& values) : ExpandingArray<D>(values) {}  // NOLINT
+  ConvPadding(const ExpandingArray<D>& values) : ExpandingArray<D>(values) {}       // NOLINT
+  ConvPadding(Padding mode) : ExpandingArray<D>(0), mode_(mode) {}                  // NOLINT: `.padding = Padding::same`
+
+  bool is_same() const { return mode_ == Padding::same; }
+  bool is_valid() const { return mode_ == Padding::valid; }
+  /// Explicit amounts (not a string).
+  bool is_explicit() const { return !mode_; }
+  bool operator==(const ConvPadding&) const = default;
+
+  /// "(1, 1)", "'same'" or "'valid'".
+  std::string to_string() const {
+    return is_same() ? "'same'" : is_valid() ? "'valid'" : ExpandingArray<D>::to_string();
+  }
+
+ private:
+  std::optional<Padding> mode_;
+};
+
+template <std::size_t D>
+std::ostream& operator<<(std::ostream& os, const ConvPadding<D>& p) {
+  return os << p.to_string();
+}
+
+/// torch.nn.functional.conv{1,2,3}d's keyword arguments (zero padding), plus causal
+/// temporal padding.
 template <std::size_t D>
 struct ConvParams {
   ExpandingArray<D> stride = 1;
-  ExpandingArray<D> padding = 0;
+  ConvPadding<D> padding = 0;
   ExpandingArray<D> dilation = 1;
   index_t groups = 1;
+  TemporalPadding temporal_padding = TemporalPadding::as_padding;
 };
 using Conv1dParams = ConvParams<1>;
 using Conv2dParams = ConvParams<2>;
@@ -39,7 +93,9 @@ struct ConvTransposeParams {
   ExpandingArray<D> dilation = 1;
   index_t groups = 1;
 };
+using ConvTranspose1dParams = ConvTransposeParams<1>;
 using ConvTranspose2dParams = ConvTransposeParams<2>;
+using ConvTranspose3dParams = ConvTransposeParams<3>;
 
 namespace ops::detail {
 
@@ -146,8 +202,86 @@ Shape conv_output_shape(const kernels::ConvGeometry& g, index_t channels, bool o
   return s;
 }
 
+/// Checks what torch checks of a convolution's padding choice before any shape is known:
+/// 'same' needs stride 1; causal temporal padding needs a temporal dimension (Conv1d's L or
+/// Conv3d's T) and replaces padding[0], which must then be 0 (or 'same' / 'valid').
+template <std::size_t D>
+void check_conv_padding(const char* call, const ExpandingArray<D>& stride, const ConvPadding<D>& padding,
+                        TemporalPadding temporal) {
+  if (padding.is_same())
+    for (std::size_t i = 0; i < D; ++i)
+      FEC_CHECK(stride[i] == 1, ValueError, call, ": padding='same' needs stride 1 (as torch), got stride ", stride);
+  if (temporal == TemporalPadding::causal) {
+    FEC_CHECK(D != 2, ValueError, call,
+              ": causal temporal padding pads the time dimension of (N,C,L) or (N,C,T,H,W) inputs; "
+              "a 2-D convolution has none");
+    FEC_CHECK(!padding.is_explicit() || padding[0] == 0, ValueError, call,
+              ": causal temporal padding replaces the temporal padding, so padding[0] must be 0, got padding ",
+              padding);
+  }
+}
+
+/// Zero padding of a convolution with kernel sizes `kernel`, before (front) and after
+/// (back) the input along each spatial dimension.
+template <std::size_t D>
+struct ConvPadAmounts {
+  std::array<index_t, D> front{}, back{};
+};
+
+template <std::size_t D>
+ConvPadAmounts<D> resolve_conv_padding(const char* call, const ConvParams<D>& p, const std::array<index_t, D>& kernel) {
+  check_conv_padding<D>(call, p.stride, p.padding, p.temporal_padding);
+  ConvPadAmounts<D> a;
+  for (std::size_t i = 0; i < D; ++i) {
+    if (p.padding.is_same()) {  // torch: total d(k-1), the odd one at the end
+      const index_t total = p.dilation[i] * (kernel[i] - 1);
+      a.front[i] = total / 2;
+      a.back[i] = total - total / 2;
+    } else {
+      a.front[i] = a.back[i] = p.padding[i];  // 0 for 'valid'
+    }
+  }
+  if (p.temporal_padding == TemporalPadding::causal) {
+    a.front[0] = p.dilation[0] * (kernel[0] - 1);
+    a.back[0] = 0;
+  }
+  return a;
+}
+
+template <std::size_t D, std::floating_point T>
+Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvParams<D>& p, const char* call);
+
+/// conv_nd with padding 'same' / 'valid' or causal: the symmetric part of the padding goes
+/// to the kernel, the rest is an explicit zero pad of the input first.
+template <std::size_t D, std::floating_point T>
+Var<T> conv_nd_resolved(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvParams<D>& p,
+                        const char* call) {
+  check_conv_ranks<D>(call, x.shape(), w.shape(), p.groups, "[C_out, C_in/groups, kernel...]");
+  check_window_params<D>(call, p.stride, p.padding, p.dilation);
+  std::array<index_t, D> kernel{};
+  for (std::size_t i = 0; i < D; ++i) kernel[i] = w.shape()[2 + i];
+  const ConvPadAmounts<D> a = resolve_conv_padding<D>(call, p, kernel);
+  ConvParams<D> q = p;
+  q.temporal_padding = TemporalPadding::as_padding;
+  std::array<index_t, D> sym{};
+  std::array<index_t, 2 * D> extra{};  // torch order: last dimension first
+  bool asymmetric = false;
+  for (std::size_t i = 0; i < D; ++i) {
+    sym[i] = std::min(a.front[i], a.back[i]);
+    extra[2 * (D - 1 - i)] = a.front[i] - sym[i];
+    extra[2 * (D - 1 - i) + 1] = a.back[i] - sym[i];
+    asymmetric = asymmetric || a.front[i] != a.back[i];
+  }
+  q.padding = ExpandingArray<D>(sym);
+  if (!asymmetric) return conv_nd<D>(x, w, bias, q, call);
+  const Var<T> padded = pad_op(x, std::span<const index_t>(extra), PadMode::constant, std::nullopt, call);
+  return conv_nd<D>(padded, w, bias, q, call);
+}
+
 template <std::size_t D, std::floating_point T>
 Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvParams<D>& p, const char* call) {
+  if (!p.padding.is_explicit() || p.temporal_padding != TemporalPadding::as_padding)
+    return conv_nd_resolved<D>(x, w, bias, p, call);
   const kernels::ConvGeometry g = conv_geometry<D>(x.shape(), w.shape(), p, call);
   check_bias(call, bias, g.out_channels);
   Tensor<T> y = Tensor<T>::empty(conv_output_shape<D>(g, g.out_channels, false));
@@ -269,6 +403,19 @@ Var<T> conv3d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight, const
   return ops::detail::conv_nd<3>(x, weight, &bias, p, "conv3d()");
 }
 
+/// torch.nn.functional.conv_transpose1d: x (N,C_in,L), weight [C_in, C_out/groups, k],
+/// bias [C_out] or null; output length (L-1)*stride - 2*padding + dilation*(k-1) + output_padding + 1.
+template <std::floating_point T>
+Var<T> conv_transpose1d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
+                        std::type_identity_t<const Var<T>*> bias = nullptr, const ConvTranspose1dParams& p = {}) {
+  return ops::detail::conv_transpose_nd<1>(x, weight, bias, p, "conv_transpose1d()");
+}
+template <std::floating_point T>
+Var<T> conv_transpose1d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
+                        const std::type_identity_t<Var<T>>& bias, const ConvTranspose1dParams& p = {}) {
+  return ops::detail::conv_transpose_nd<1>(x, weight, &bias, p, "conv_transpose1d()");
+}
+
 /// torch.nn.functional.conv_transpose2d: x (N,C_in,H,W), weight [C_in, C_out/groups, kh, kw],
 /// bias [C_out] or null; output size (in-1)*stride - 2*padding + dilation*(k-1) + output_padding + 1.
 template <std::floating_point T>
@@ -280,6 +427,19 @@ template <std::floating_point T>
 Var<T> conv_transpose2d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
                         const std::type_identity_t<Var<T>>& bias, const ConvTranspose2dParams& p = {}) {
   return ops::detail::conv_transpose_nd<2>(x, weight, &bias, p, "conv_transpose2d()");
+}
+
+/// torch.nn.functional.conv_transpose3d: x (N,C_in,D,H,W), weight [C_in, C_out/groups, kd, kh, kw],
+/// bias [C_out] or null; output sizes as conv_transpose2d's, per dimension.
+template <std::floating_point T>
+Var<T> conv_transpose3d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
+                        std::type_identity_t<const Var<T>*> bias = nullptr, const ConvTranspose3dParams& p = {}) {
+  return ops::detail::conv_transpose_nd<3>(x, weight, bias, p, "conv_transpose3d()");
+}
+template <std::floating_point T>
+Var<T> conv_transpose3d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
+                        const std::type_identity_t<Var<T>>& bias, const ConvTranspose3dParams& p = {}) {
+  return ops::detail::conv_transpose_nd<3>(x, weight, &bias, p, "conv_transpose3d()");
 }
 
 }  // namespace fec

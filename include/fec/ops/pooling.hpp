@@ -1,9 +1,11 @@
 // fec/ops/pooling.hpp: differentiable pooling with torch.nn.functional's semantics:
-// max_pool2d (kernel, stride = kernel by default, padding, dilation, ceil_mode),
-// avg_pool2d (count_include_pad = true by default, divisor_override) and
-// adaptive_avg_pool1d / 2d / 3d (bin i of B over L covers [floor(iL/B), ceil((i+1)L/B)),
-// so an uneven L/B works; adaptive_avg_pool1d over time is FEC's temporal binning,
-// paper Sec. III-B). Kernels in kernels/pool.hpp.
+// max_pool1d / 2d / 3d (kernel, stride = kernel by default, padding, dilation, ceil_mode;
+// the *_with_indices forms also return torch's return_indices=True indices: the flat
+// index of each maximum within its (N, C) plane), avg_pool1d / 2d / 3d
+// (count_include_pad = true by default, divisor_override) and adaptive_avg_pool1d / 2d / 3d
+// (bin i of B over L covers [floor(iL/B), ceil((i+1)L/B)), so an uneven L/B works;
+// adaptive_avg_pool1d over time is FEC's temporal binning, paper Sec. III-B). Kernels in
+// kernels/pool.hpp, generic over 1-3 spatial dimensions.
 #pragma once
 
 #include <memory>
@@ -17,23 +19,41 @@
 
 namespace fec {
 
-/// torch.nn.functional.max_pool2d's arguments; an unset stride means stride = kernel.
-struct MaxPool2dParams {
-  ExpandingArray<2> kernel{};
-  ExpandingArray<2> stride{};
-  ExpandingArray<2> padding = 0;
-  ExpandingArray<2> dilation = 1;
+/// torch.nn.functional.max_pool{1,2,3}d's arguments; an unset stride means stride = kernel.
+template <std::size_t D>
+struct MaxPoolParams {
+  ExpandingArray<D> kernel{};
+  ExpandingArray<D> stride{};
+  ExpandingArray<D> padding = 0;
+  ExpandingArray<D> dilation = 1;
   bool ceil_mode = false;
 };
+using MaxPool1dParams = MaxPoolParams<1>;
+using MaxPool2dParams = MaxPoolParams<2>;
+using MaxPool3dParams = MaxPoolParams<3>;
 
-/// torch.nn.functional.avg_pool2d's arguments; an unset stride means stride = kernel.
-struct AvgPool2dParams {
-  ExpandingArray<2> kernel{};
-  ExpandingArray<2> stride{};
-  ExpandingArray<2> padding = 0;
+/// torch.nn.functional.avg_pool{1,2,3}d's arguments; an unset stride means stride = kernel.
+/// (torch's avg_pool1d has no divisor_override; here every dimension count has it.)
+template <std::size_t D>
+struct AvgPoolParams {
+  ExpandingArray<D> kernel{};
+  ExpandingArray<D> stride{};
+  ExpandingArray<D> padding = 0;
   bool ceil_mode = false;
   bool count_include_pad = true;
   std::optional<index_t> divisor_override{};
+};
+using AvgPool1dParams = AvgPoolParams<1>;
+using AvgPool2dParams = AvgPoolParams<2>;
+using AvgPool3dParams = AvgPoolParams<3>;
+
+/// A max pooling's output and, per output element (same row-major layout), the flat index
+/// of its maximum within the input's (N, C) plane: torch's return_indices=True
+/// (h * W + w for 2-D, (d * H + h) * W + w for 3-D).
+template <std::floating_point T>
+struct MaxPoolWithIndices {
+  Var<T> output;
+  std::vector<index_t> indices;
 };
 
 namespace ops::detail {
@@ -78,33 +98,42 @@ Shape pool_output_shape(const Shape& x, const kernels::PoolGeometry& g) {
   return s;
 }
 
-template <std::floating_point T>
-Var<T> max_pool2d_op(const Var<T>& x, const MaxPool2dParams& p, const char* call) {
-  const kernels::PoolGeometry g = pool_geometry<2>(x.shape(), p.kernel, p.stride, p.padding, p.dilation, p.ceil_mode, call);
-  Tensor<T> y = Tensor<T>::empty(pool_output_shape<2>(x.shape(), g));
+/// max_pool{D}d; `indices`, when given, receives the argmax of every output.
+template <std::size_t D, std::floating_point T>
+Var<T> max_pool_op(const Var<T>& x, const MaxPoolParams<D>& p, const char* call, std::vector<index_t>* indices = nullptr) {
+  const kernels::PoolGeometry g = pool_geometry<D>(x.shape(), p.kernel, p.stride, p.padding, p.dilation, p.ceil_mode, call);
+  Tensor<T> y = Tensor<T>::empty(pool_output_shape<D>(x.shape(), g));
   auto argmax = std::make_shared<std::vector<index_t>>(static_cast<std::size_t>(y.numel()));
   kernels::max_pool_forward(g, x.value().data(), y.data(), argmax->data());
-  return autograd::record(std::move(y), "max_pool2d", {&x}, [g, argmax](autograd::Node<T>& n) {
+  if (indices) *indices = *argmax;
+  return autograd::record(std::move(y), D == 1 ? "max_pool1d" : D == 2 ? "max_pool2d" : "max_pool3d", {&x}, [g, argmax](autograd::Node<T>& n) {
     Tensor<T> dx = Tensor<T>::empty(n.input_shape(0));
     kernels::max_pool_backward(g, n.grad.data(), argmax->data(), dx.data());
     send(n, 0, std::move(dx));
   });
 }
 
-template <std::floating_point T>
-Var<T> avg_pool2d_op(const Var<T>& x, const AvgPool2dParams& p, const char* call) {
-  const kernels::PoolGeometry g = pool_geometry<2>(x.shape(), p.kernel, p.stride, p.padding, ExpandingArray<2>(1),
+template <std::size_t D, std::floating_point T>
+Var<T> avg_pool_op(const Var<T>& x, const AvgPoolParams<D>& p, const char* call) {
+  const kernels::PoolGeometry g = pool_geometry<D>(x.shape(), p.kernel, p.stride, p.padding, ExpandingArray<D>(1),
                                                    p.ceil_mode, call);
   if (p.divisor_override)
     FEC_CHECK(*p.divisor_override != 0, ValueError, call, ": divisor_override must be non-zero");
   const kernels::AvgPoolMode mode{p.count_include_pad, p.divisor_override};
-  Tensor<T> y = Tensor<T>::empty(pool_output_shape<2>(x.shape(), g));
+  Tensor<T> y = Tensor<T>::empty(pool_output_shape<D>(x.shape(), g));
   kernels::avg_pool_forward(g, mode, x.value().data(), y.data());
-  return autograd::record(std::move(y), "avg_pool2d", {&x}, [g, mode](autograd::Node<T>& n) {
+  return autograd::record(std::move(y), D == 1 ? "avg_pool1d" : D == 2 ? "avg_pool2d" : "avg_pool3d", {&x}, [g, mode](autograd::Node<T>& n) {
     Tensor<T> dx = Tensor<T>::empty(n.input_shape(0));
     kernels::avg_pool_backward(g, mode, n.grad.data(), dx.data());
     send(n, 0, std::move(dx));
   });
+}
+
+template <std::size_t D, std::floating_point T>
+MaxPoolWithIndices<T> max_pool_with_indices_op(const Var<T>& x, const MaxPoolParams<D>& p, const char* call) {
+  MaxPoolWithIndices<T> r;
+  r.output = max_pool_op<D>(x, p, call, &r.indices);
+  return r;
 }
 
 template <std::size_t D, std::floating_point T>
@@ -133,16 +162,52 @@ Var<T> adaptive_avg_pool(const Var<T>& x, const ExpandingArray<D>& output_size, 
 
 }  // namespace ops::detail
 
+/// torch.nn.functional.max_pool1d on x (N,C,L).
+template <std::floating_point T>
+Var<T> max_pool1d(const Var<T>& x, const MaxPool1dParams& p) {
+  return ops::detail::max_pool_op<1>(x, p, "max_pool1d()");
+}
 /// torch.nn.functional.max_pool2d on x (N,C,H,W).
 template <std::floating_point T>
 Var<T> max_pool2d(const Var<T>& x, const MaxPool2dParams& p) {
-  return ops::detail::max_pool2d_op(x, p, "max_pool2d()");
+  return ops::detail::max_pool_op<2>(x, p, "max_pool2d()");
+}
+/// torch.nn.functional.max_pool3d on x (N,C,D,H,W).
+template <std::floating_point T>
+Var<T> max_pool3d(const Var<T>& x, const MaxPool3dParams& p) {
+  return ops::detail::max_pool_op<3>(x, p, "max_pool3d()");
 }
 
+/// max_pool1d with return_indices=True: the output and each maximum's index in its plane.
+template <std::floating_point T>
+MaxPoolWithIndices<T> max_pool1d_with_indices(const Var<T>& x, const MaxPool1dParams& p) {
+  return ops::detail::max_pool_with_indices_op<1>(x, p, "max_pool1d_with_indices()");
+}
+/// max_pool2d with return_indices=True: the output and each maximum's flat index h * W + w.
+template <std::floating_point T>
+MaxPoolWithIndices<T> max_pool2d_with_indices(const Var<T>& x, const MaxPool2dParams& p) {
+  return ops::detail::max_pool_with_indices_op<2>(x, p, "max_pool2d_with_indices()");
+}
+/// max_pool3d with return_indices=True: the output and each maximum's flat index (d * H + h) * W + w.
+template <std::floating_point T>
+MaxPoolWithIndices<T> max_pool3d_with_indices(const Var<T>& x, const MaxPool3dParams& p) {
+  return ops::detail::max_pool_with_indices_op<3>(x, p, "max_pool3d_with_indices()");
+}
+
+/// torch.nn.functional.avg_pool1d on x (N,C,L).
+template <std::floating_point T>
+Var<T> avg_pool1d(const Var<T>& x, const AvgPool1dParams& p) {
+  return ops::detail::avg_pool_op<1>(x, p, "avg_pool1d()");
+}
 /// torch.nn.functional.avg_pool2d on x (N,C,H,W).
 template <std::floating_point T>
 Var<T> avg_pool2d(const Var<T>& x, const AvgPool2dParams& p) {
-  return ops::detail::avg_pool2d_op(x, p, "avg_pool2d()");
+  return ops::detail::avg_pool_op<2>(x, p, "avg_pool2d()");
+}
+/// torch.nn.functional.avg_pool3d on x (N,C,D,H,W).
+template <std::floating_point T>
+Var<T> avg_pool3d(const Var<T>& x, const AvgPool3dParams& p) {
+  return ops::detail::avg_pool_op<3>(x, p, "avg_pool3d()");
 }
 
 /// torch.nn.functional.adaptive_avg_pool1d: x (N,C,L) -> (N,C,output_size).
