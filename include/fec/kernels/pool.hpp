@@ -11,7 +11,7 @@
 // - adaptive avg pool: bin i of B over L covers [floor(i L / B), ceil((i+1) L / B)),
 //   output = sum / kd / kh / kw (the same division order as torch).
 // - nearest: source index min(floor(o * scale), in - 1), scale = 1 / scale_factor when a
-//   scale factor is given, else in / out, in float as torch (identity and 2x exact).
+//   scale factor is given, else in / out, in float as torch.
 #pragma once
 
 #include <algorithm>
@@ -307,18 +307,18 @@ void adaptive_avg_pool_backward(const PoolGeometry& g, const T* dy, T* dx) {
   });
 }
 
-/// Source index of each of `out` nearest-neighbour outputs over `in` inputs (torch's
-/// nearest_idx: identity and 2x exact, otherwise floor(o * scale) with a float scale);
+/// Source index of each of `out` nearest-neighbour outputs over `in` inputs:
+/// min(floor(o * scale), in - 1) with a float scale, as torch 1.13's kernel for contiguous
+/// (N, C, ...) inputs (measured: scale_factor 2.1 on 3 inputs reads 0,0,0,1,1,2; its
+/// channels-last kernel, which C = 1 inputs also take, special-cases out == in and
+/// out == 2 in instead). With a size the scale in / out makes those two cases exact anyway.
 /// scale_factor <= 0 means "derive the scale from the sizes" (torch's scales = None).
 inline std::vector<index_t> nearest_source_indices(index_t in, index_t out, double scale_factor) {
   std::vector<index_t> idx(static_cast<std::size_t>(out));
   const float scale = scale_factor > 0 ? static_cast<float>(1.0 / scale_factor)
                                        : static_cast<float>(in) / static_cast<float>(out);
-  for (index_t o = 0; o < out; ++o) {
-    if (out == in) idx[o] = o;
-    else if (out == 2 * in) idx[o] = o >> 1;
-    else idx[o] = std::min(static_cast<index_t>(std::floor(static_cast<float>(o) * scale)), in - 1);
-  }
+  for (index_t o = 0; o < out; ++o)
+    idx[o] = std::min(static_cast<index_t>(std::floor(static_cast<float>(o) * scale)), in - 1);
   return idx;
 }
 
