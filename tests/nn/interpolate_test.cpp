@@ -95,12 +95,18 @@ TEST(InterpolateParity, MatchesTorch) {
       {"bilinear_one_row_align", {.size = {1, 4}, .mode = M::bilinear, .align_corners = true}},
       {"trilinear_hw", {.scale_factor = {1, 2, 2}, .mode = M::trilinear}},
       {"trilinear_size_align", {.size = {3, 5, 4}, .mode = M::trilinear, .align_corners = true}},
-      {"trilinear_0p7", {.scale_factor = {0.7}, .mode = M::trilinear}},
-      {"nearest_4d_x2p1_x1p01", {.scale_factor = {2.1, 1.01}}}};
+      {"trilinear_0p7", {.scale_factor = {0.7}, .mode = M::trilinear}}};
   for (const auto& c : cases) {
     nn::Upsample<float> m(c.p);  // torch.nn.Upsample made them
     expect_matches_torch(m, FixtureCase("nn/interpolate.safetensors", c.name), kRtol);
   }
+  // C > 1, scale factors 2.1 (3 -> 6) and 1.01 (2 -> 2): torch's forward reads
+  // floor(o / s), no special case. Its backward does special-case out == 2 in and out == in,
+  // so torch 1.13's gradient there is not the adjoint of its forward (torch.autograd.gradcheck
+  // fails on it); fec's is (gradchecked below), so only the output is compared.
+  const FixtureCase nc("nn/interpolate.safetensors", "nearest_4d_x2p1_x1p01");
+  EXPECT_TRUE(fec::testing::close_to_reference(fec::interpolate(Var<float>(nc["input"]), {.scale_factor = {2.1, 1.01}}).value(),
+                                               nc["output"], kRtol));
   const FixtureCase f("nn/interpolate.safetensors", "trilinear_size_align");
   EXPECT_TRUE(fec::testing::close_to_reference(
       fec::interpolate(Var<float>(f["input"]), {.size = {3, 5, 4}, .mode = InterpolateMode::trilinear, .align_corners = true})
@@ -150,6 +156,7 @@ TEST(InterpolateGradcheck, EveryMode) {
   const std::vector<std::pair<InterpolateParams, Shape>> cases = {
       {{.scale_factor = {1.5, 2.5}, .mode = M::nearest_exact}, {1, 2, 3, 2}},
       {{.size = {5}, .mode = M::nearest, .recompute_scale_factor = {}}, {2, 2, 3}},
+      {{.scale_factor = {2.1, 1.01}, .mode = M::nearest}, {2, 3, 3, 2}},
       {{.scale_factor = {2.5}, .mode = M::linear}, {2, 2, 4}},
       {{.size = {6}, .mode = M::linear, .align_corners = true}, {2, 2, 4}},
       {{.scale_factor = {0.6}, .mode = M::linear}, {1, 2, 7}},
