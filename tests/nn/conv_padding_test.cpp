@@ -246,6 +246,12 @@ TEST(ConvPaddingErrors, NameTheCallAndValues) {
                                            {"Conv3d::forward(): expected rank-5 input (N,C,D,H,W), got [1, 2, 3, 3]"}));
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { c(Var<float>(Tensor<float>::zeros({1, 3, 3, 3, 3}))); },
                                            {"Conv3d::forward(): input [1, 3, 3, 3, 3] has 3 channels"}));
+  nn::Conv3d<float> causal({.in = 2, .out = 2, .kernel = {2, 2, 2}, .padding = Padding::same,
+                            .temporal_padding = TemporalPadding::causal},
+                           g);  // asymmetric: the input is padded first, the error names it unpadded
+  EXPECT_TRUE(throws_with<fec::ShapeError>(
+      [&] { causal(Var<float>(Tensor<float>::zeros({1, 3, 3, 3, 3}))); },
+      {"Conv3d::forward(): input [1, 3, 3, 3, 3] has 3 channels, weight [2, 2, 2, 2, 2] with groups=1 expects 2"}));
   nn::ConvTranspose3d<float> t({.in = 2, .out = 3, .kernel = 3}, g);
   EXPECT_TRUE(throws_with<fec::ShapeError>(
       [&] { t(Var<float>(Tensor<float>::zeros({1, 2, 4, 4}))); },

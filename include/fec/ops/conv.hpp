@@ -258,6 +258,12 @@ Var<T> conv_nd_resolved(const Var<T>& x, const Var<T>& w, const Var<T>* bias, co
                         const char* call) {
   check_conv_ranks<D>(call, x.shape(), w.shape(), p.groups, "[C_out, C_in/groups, kernel...]");
   check_window_params<D>(call, p.stride, p.padding, p.dilation);
+  // The channel checks of conv_geometry, before the padding copy changes the input's shape.
+  FEC_CHECK(w.shape()[0] % p.groups == 0, ValueError, call, ": groups=", p.groups, " does not divide the weight's ",
+            w.shape()[0], " output channels (weight ", to_string(w.shape()), ")");
+  FEC_CHECK(x.shape()[1] == w.shape()[1] * p.groups, ShapeError, call, ": input ", to_string(x.shape()), " has ",
+            x.shape()[1], " channels, weight ", to_string(w.shape()), " with groups=", p.groups, " expects ",
+            w.shape()[1] * p.groups);
   std::array<index_t, D> kernel{};
   for (std::size_t i = 0; i < D; ++i) kernel[i] = w.shape()[2 + i];
   const ConvPadAmounts<D> a = resolve_conv_padding<D>(call, p, kernel);
