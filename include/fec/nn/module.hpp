@@ -58,6 +58,11 @@ class Parameter {
   Parameter& operator=(Parameter&&) noexcept = default;
 
   bool defined() const { return var_.defined(); }
+  /// Gives the held Var a leaf node if it has none (a value-only Var assigned through var()),
+  /// so the handles that parameters() returns share it.
+  void ensure_leaf() {
+    if (var_.defined() && var_.node() == nullptr) var_ = Var<T>::leaf(var_.value(), var_.requires_grad());
+  }
   /// The graph leaf; use it in ops (`linear(x, weight_.var())`) and in optimizers.
   const Var<T>& var() const { return var_; }
   Var<T>& var() { return var_; }
@@ -191,6 +196,7 @@ std::vector<std::pair<std::string, Var<T>>> named_parameters(const M& m) {
   std::vector<std::pair<std::string, Var<T>>> out;
   detail::walk<T>(m,
                   [&](const std::string& n, Parameter<T>& p) {
+                    p.ensure_leaf();
                     if (p.var().node()->name.empty()) p.var().node()->name = n;  // for backward's error messages
                     out.emplace_back(n, p.var());
                   },
@@ -204,6 +210,7 @@ std::vector<Var<T>> parameters(const M& m) {
   std::vector<Var<T>> out;
   detail::walk<T>(m,
                   [&](const std::string& n, Parameter<T>& p) {
+                    p.ensure_leaf();
                     if (p.var().node()->name.empty()) p.var().node()->name = n;
                     out.push_back(p.var());
                   },
