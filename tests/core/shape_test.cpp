@@ -12,7 +12,7 @@ namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLis
 using fec::Shape;
 
 TEST(Shape, Helpers) {
-  EXPECT_EQ(fec::to_string({}), "[]");
+  EXPECT_EQ(fec::to_string(fec::Shape{}), "[]");
   EXPECT_EQ(fec::to_string({2, 3, 4}), "[2, 3, 4]");
   EXPECT_EQ(fec::numel({}), 1);
   EXPECT_EQ(fec::numel({2, 0, 3}), 0);
@@ -65,6 +65,39 @@ TEST(Shape, BroadcastStridesAreZeroOnBroadcastDims) {
   EXPECT_EQ(fec::broadcast_strides({3}, {2, 3}), (Shape{0, 1}));
   EXPECT_EQ(fec::broadcast_strides({4, 1, 3}, {4, 2, 3}), (Shape{3, 0, 1}));
   EXPECT_EQ(fec::broadcast_strides({}, {2, 2}), (Shape{0, 0}));
+}
+
+}  // namespace FEC_TEST_UNIT
+
+namespace FEC_TEST_UNIT {
+
+// Shape keeps its sizes inline: a std::vector-like sequence of at most kMaxRank sizes.
+TEST(Shape, InlineSequence) {
+  fec::Shape s{2, 3};
+  s.push_back(4);
+  s.insert(s.begin(), 1);
+  EXPECT_EQ(s, (fec::Shape{1, 2, 3, 4}));
+  s.erase(s.begin() + 1);
+  EXPECT_EQ(s, (fec::Shape{1, 3, 4}));
+  s.insert(s.end(), {7, 8});
+  EXPECT_EQ(fec::to_string(s), "[1, 3, 4, 7, 8]");
+  EXPECT_EQ(fec::Shape(3, 5), (fec::Shape{5, 5, 5}));
+  const std::vector<fec::index_t> v{9, 8};
+  const fec::Shape from_vector = v;
+  EXPECT_EQ(from_vector.to_vector(), v);
+  EXPECT_LT((fec::Shape{1, 2}), (fec::Shape{1, 3}));
+  EXPECT_EQ(sizeof(fec::Shape), sizeof(fec::index_t) * fec::Shape::kMaxRank + sizeof(std::size_t));
+  fec::Shape full(fec::Shape::kMaxRank, 1);
+  EXPECT_TRUE(fec::testing::throws_with<fec::ShapeError>([&] { full.push_back(1); }, {"Shape", "rank 9", "8"}));
+  EXPECT_EQ(full.size(), fec::Shape::kMaxRank);  // the failed push changed nothing
+}
+
+// checked_numel: a zero anywhere gives 0; a product past int64 throws.
+TEST(Shape, CheckedNumel) {
+  EXPECT_EQ(fec::checked_numel({2, 3, 4}, "t"), 24);
+  EXPECT_EQ(fec::checked_numel({fec::index_t{1} << 62, 2, 0}, "t"), 0);
+  EXPECT_TRUE(fec::testing::throws_with<fec::ValueError>(
+      [] { (void)fec::checked_numel({fec::index_t{1} << 62, 4}, "load()"); }, {"load()", "2^63"}));
 }
 
 }  // namespace FEC_TEST_UNIT
