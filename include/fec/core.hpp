@@ -1,4 +1,5 @@
-// fec/core.hpp: the tensor and autodiff core: Tensor, Generator, threads, Var and ops.
+// fec/core.hpp: the tensor and autodiff core: Tensor (and its graph-free arithmetic),
+// Generator, threads, Var and ops.
 #pragma once
 
 #include "fec/core/error.hpp"
@@ -6,6 +7,7 @@
 #include "fec/core/random.hpp"
 #include "fec/core/shape.hpp"
 #include "fec/core/tensor.hpp"
+#include "fec/core/tensor_math.hpp"
 #include "fec/autograd/var.hpp"
 #include "fec/autograd/checkpoint.hpp"
 #include "fec/core/allocator.hpp"
@@ -14,5 +16,6 @@
 #include "fec/ops/loss.hpp"
 #include "fec/ops/pointwise.hpp"
 #include "fec/ops/reduce.hpp"
+#include "fec/ops/select.hpp"
 #include "fec/ops/shape.hpp"
 #include "fec/ops/softmax.hpp"

@@ -16,3 +16,4 @@
 #include "fec/nn/norm.hpp"
 #include "fec/nn/pooling.hpp"
 #include "fec/nn/upsample.hpp"
+#include "fec/ops/norm.hpp"

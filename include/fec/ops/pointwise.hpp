@@ -1,12 +1,13 @@
 // fec/ops/pointwise.hpp: element-wise functions and activations. Each is one forward
 // function f(x) and one derivative df(x, y) (y = f(x), reused where it is cheaper),
 // both written here; the backward multiplies the output gradient by df.
-// Formulas follow torch.nn.functional (gelu exact and tanh forms, mish, silu, softplus).
+// Formulas follow torch.nn.functional (gelu exact and tanh forms, mish, silu, softplus, elu).
 #pragma once
 
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <type_traits>
 
 #include "fec/ops/detail.hpp"
 
@@ -112,6 +113,23 @@ Var<T> mish(const Var<T>& a) {
                                   const T t = std::tanh(ops::detail::stable_softplus(x));
                                   return t + x * (T(1) - t * t) * ops::detail::stable_sigmoid(x);
                                 });
+}
+
+template <std::floating_point T>
+Var<T> sin(const Var<T>& a) {
+  return ops::detail::pointwise(a, "sin", [](T x) { return std::sin(x); }, [](T x, T) { return std::cos(x); });
+}
+template <std::floating_point T>
+Var<T> cos(const Var<T>& a) {
+  return ops::detail::pointwise(a, "cos", [](T x) { return std::cos(x); }, [](T x, T) { return -std::sin(x); });
+}
+
+/// x for x > 0, alpha (exp(x) - 1) otherwise (torch.nn.functional.elu). The derivative at 0
+/// is alpha, torch's choice (its rule tests x <= 0).
+template <std::floating_point T>
+Var<T> elu(const Var<T>& a, std::type_identity_t<T> alpha = T(1)) {
+  return ops::detail::pointwise(a, "elu", [alpha](T x) { return x > 0 ? x : alpha * std::expm1(x); },
+                                [alpha](T x, T) { return x > 0 ? T(1) : alpha * std::exp(x); });
 }
 
 /// How gelu approximates the Gaussian CDF (torch's approximate="none" / "tanh").

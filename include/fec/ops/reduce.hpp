@@ -1,8 +1,11 @@
 // fec/ops/reduce.hpp: sum, mean, var and max over all elements or chosen dimensions
-// (keepdim as in PyTorch; var uses Bessel's correction by default, torch.var's rule).
+// (keepdim as in PyTorch; var uses Bessel's correction by default, torch.var's rule), and
+// logsumexp along one dimension (shifted by the maximum, torch's stable form).
 #pragma once
 
 #include <algorithm>
+#include <cmath>
+#include <limits>
 #include <vector>
 
 #include "fec/kernels/reduce.hpp"
@@ -119,6 +122,56 @@ template <std::floating_point T>
 Var<T> max(const Var<T>& x) {
   FEC_CHECK(x.numel() > 0, ShapeError, "max(): empty tensor of shape ", to_string(x.shape()));
   return max(reshape(x, {x.numel()}), 0, false);
+}
+
+/// log(sum(exp(x))) along `dim`, computed as m + log(sum(exp(x - m))) with m the maximum
+/// (taken as 0 when it is infinite, as torch does, so all -inf gives -inf and +inf gives
+/// +inf; an empty dimension gives -inf). The gradient is g * exp(x - out), i.e. softmax.
+template <std::floating_point T>
+Var<T> logsumexp(const Var<T>& x, index_t dim, bool keepdim = false) {
+  const index_t dn = normalize_dim(dim, x.dim(), "logsumexp()");
+  const auto v = kernels::reduce_view(x.shape(), dn);
+  Tensor<T> out = Tensor<T>::empty(kernels::reduced_shape(x.shape(), dn, keepdim));
+  const T* px = x.value().data();
+  T* po = out.data();
+  parallel_for(0, v.outer, std::max<index_t>(1, 16384 / std::max<index_t>(v.n * v.inner, 1)),
+               [&](index_t lo, index_t hi) {
+    for (index_t o = lo; o < hi; ++o)
+      for (index_t i = 0; i < v.inner; ++i) {
+        const T* src = px + o * v.n * v.inner + i;
+        T m = -std::numeric_limits<T>::infinity();
+        bool nan = false;
+        for (index_t r = 0; r < v.n; ++r) {
+          const T val = src[r * v.inner];
+          nan = nan || std::isnan(val);
+          m = val > m ? val : m;
+        }
+        if (std::isinf(m)) m = T(0);
+        double s = 0;
+        for (index_t r = 0; r < v.n; ++r) s += std::exp(static_cast<double>(src[r * v.inner] - m));
+        po[o * v.inner + i] = nan ? std::numeric_limits<T>::quiet_NaN() : static_cast<T>(std::log(s)) + m;
+      }
+  });
+  return autograd::record(std::move(out), "logsumexp", {&x}, [dn](autograd::Node<T>& n) {
+    const Tensor<T>& xv = n.input_value(0);
+    const Tensor<T>& y = n.output_value();
+    const auto rv = kernels::reduce_view(xv.shape(), dn);
+    Tensor<T> g = Tensor<T>::empty(xv.shape());
+    const T* px = xv.data();
+    const T* py = y.data();
+    const T* pg = n.grad.data();
+    T* pd = g.data();
+    parallel_for(0, rv.outer, std::max<index_t>(1, 16384 / std::max<index_t>(rv.n * rv.inner, 1)),
+                 [&](index_t lo, index_t hi) {
+      for (index_t o = lo; o < hi; ++o)
+        for (index_t r = 0; r < rv.n; ++r)
+          for (index_t i = 0; i < rv.inner; ++i) {
+            const index_t k = (o * rv.n + r) * rv.inner + i, j = o * rv.inner + i;
+            pd[k] = pg[j] * std::exp(px[k] - py[j]);
+          }
+    });
+    ops::detail::send(n, 0, std::move(g));
+  });
 }
 
 /// Indices of the first maximum along `dim`.

@@ -1,6 +1,7 @@
 // fec/ops/shape.hpp: differentiable layout ops: reshape (a view), flatten, squeeze and
 // unsqueeze, permute and transpose, slice (Python slicing rules, with step), select,
-// index_select, concat, stack and broadcast_to.
+// index_select, concat and stack (from a vector or a braced list), chunk and split (into a
+// vector of pieces, each a slice), repeat (torch.Tensor.repeat) and broadcast_to.
 #pragma once
 
 #include <initializer_list>
@@ -180,6 +181,91 @@ Var<T> stack(const std::vector<Var<T>>& xs, index_t dim) {
 template <std::floating_point T>
 Var<T> stack(std::initializer_list<Var<T>> xs, index_t dim) {
   return stack(std::span<const Var<T>>(xs.begin(), xs.size()), dim);
+}
+
+/// Splits `dim` into consecutive pieces of the given sizes, which must add up to its size
+/// (torch.split with a list of sizes). Each piece is a slice with its own gradient.
+template <std::floating_point T>
+std::vector<Var<T>> split(const Var<T>& x, const std::vector<index_t>& sizes, index_t dim = 0) {
+  const index_t d = normalize_dim(dim, x.dim(), "split()");
+  index_t total = 0;
+  for (index_t s : sizes) {
+    FEC_CHECK(s >= 0, ValueError, "split(): sizes must be >= 0, got ", s);
+    total += s;
+  }
+  FEC_CHECK(total == x.shape()[d], ShapeError, "split(): sizes add up to ", total, ", but dimension ", dim,
+            " of shape ", to_string(x.shape()), " has size ", x.shape()[d]);
+  std::vector<Var<T>> out;
+  out.reserve(sizes.size());
+  index_t pos = 0;
+  for (index_t s : sizes) {
+    out.push_back(slice(x, d, pos, pos + s));
+    pos += s;
+  }
+  return out;
+}
+/// split(x, {2, 3}, dim): a braced list is a list of sizes.
+template <std::floating_point T>
+std::vector<Var<T>> split(const Var<T>& x, std::initializer_list<index_t> sizes, index_t dim = 0) {
+  return split(x, std::vector<index_t>(sizes), dim);
+}
+/// Pieces of `split_size` along `dim`, the last one smaller when the size does not divide
+/// (torch.split with an int): ceil(n / split_size) pieces, one empty piece when n = 0.
+template <std::floating_point T>
+std::vector<Var<T>> split(const Var<T>& x, index_t split_size, index_t dim = 0) {
+  const index_t d = normalize_dim(dim, x.dim(), "split()");
+  const index_t n = x.shape()[d];
+  FEC_CHECK(split_size > 0 || (split_size == 0 && n == 0), ValueError, "split(): split_size must be positive, got ",
+            split_size, " for dimension ", dim, " of shape ", to_string(x.shape()));
+  std::vector<index_t> sizes;
+  if (n == 0) sizes.push_back(0);
+  for (index_t pos = 0; pos < n; pos += split_size) sizes.push_back(std::min(split_size, n - pos));
+  return split(x, sizes, d);
+}
+
+/// torch.chunk: at most `chunks` pieces of ceil(n / chunks) along `dim` (fewer when the
+/// size runs out first; `chunks` empty pieces when n = 0).
+template <std::floating_point T>
+std::vector<Var<T>> chunk(const Var<T>& x, index_t chunks, index_t dim = 0) {
+  FEC_CHECK(chunks > 0, ValueError, "chunk(): chunks must be positive, got ", chunks);
+  const index_t d = normalize_dim(dim, x.dim(), "chunk()");
+  const index_t n = x.shape()[d];
+  if (n == 0) return split(x, std::vector<index_t>(static_cast<std::size_t>(chunks), 0), d);
+  return split(x, (n + chunks - 1) / chunks, d);
+}
+
+/// torch.Tensor.repeat: tiles x repeats[k] times along dim k. repeats may be longer than
+/// the rank (x is read with leading size-1 dims), not shorter. The gradient sums the tiles.
+template <std::floating_point T>
+Var<T> repeat(const Var<T>& x, const std::vector<index_t>& repeats) {
+  const index_t r = static_cast<index_t>(repeats.size()), rank = x.dim();
+  FEC_CHECK(r >= rank, ShapeError, "repeat(): ", r, " repeat counts for a rank-", rank, " tensor of shape ",
+            to_string(x.shape()), "; give at least one per dimension");
+  // x as [1, s0, 1, s1, ...] broadcast to [r0, s0, r1, s1, ...], then merged to [r0 s0, ...].
+  Shape tiled_from, tiled, out_shape;
+  for (index_t k = 0; k < r; ++k) {
+    FEC_CHECK(repeats[k] >= 0, ValueError, "repeat(): repeat counts must be >= 0, got ", repeats[k]);
+    const index_t s = k < r - rank ? 1 : x.shape()[k - (r - rank)];
+    tiled_from.push_back(1);
+    tiled_from.push_back(s);
+    tiled.push_back(repeats[k]);
+    tiled.push_back(s);
+    index_t size = 0;
+    FEC_CHECK(!__builtin_mul_overflow(repeats[k], s, &size), ValueError, "repeat(): ", repeats[k], " x ", s,
+              " overflows at dim ", k);
+    out_shape.push_back(size);
+  }
+  checked_numel(out_shape, "repeat()");
+  Tensor<T> out = kernels::broadcast_to(x.value().reshape(tiled_from), tiled).reshape(out_shape);
+  return autograd::record(std::move(out), "repeat", {&x}, [tiled_from, tiled](autograd::Node<T>& n) {
+    const Shape& in = n.input_shape(0);
+    ops::detail::send(n, 0, kernels::sum_to(n.grad.reshape(tiled), tiled_from).reshape(in));
+  });
+}
+/// repeat(x, {2, 3}).
+template <std::floating_point T>
+Var<T> repeat(const Var<T>& x, std::initializer_list<index_t> repeats) {
+  return repeat(x, std::vector<index_t>(repeats));
 }
 
 /// Broadcasts to `shape` (a materialised copy); the gradient is summed back.
