@@ -51,7 +51,33 @@ def distinct(shape):
     return (0.1 * (perm - n // 2) + jitter).reshape(shape)
 
 
-R, P, U, D, NZ = real, positive, unit, distinct, away(0.0)
+def grid(shape):
+    """Integers -1, 0, 1: exact ties between inputs."""
+    return torch.randint(-1, 2, shape, generator=GEN).double()
+
+
+def chunk_uneven(x):
+    p = x.chunk(3, 1)
+    return torch.cat([p[0] ** 2, p[1] * 2.0, p[2].exp()], 1)
+
+
+def chunk_fewer_pieces(x):
+    p = x.chunk(4)
+    assert len(p) == 3
+    return torch.cat([p[2], p[0] * 3.0, p[1] ** 2], 0)
+
+
+def split_sizes_last_dim(x):
+    p = x.split([1, 3, 2], -1)
+    return torch.cat([p[2], p[0] ** 2, p[1] * -1.5], 1)
+
+
+def split_size_2_dim0(x):
+    p = x.split(2)
+    return torch.cat([p[1] * 2.0, p[2], p[0] ** 2], 0)
+
+
+R, P, U, D, NZ, G = real, positive, unit, distinct, away(0.0), grid
 
 # name: ([(shape, domain), ...], function of the input tensors). Inputs torch does not
 # differentiate (bce's pos_weight) are listed in NO_GRAD and get a null gradient.
@@ -131,9 +157,33 @@ ROWS = {
                                  lambda x, y, v: F.gaussian_nll_loss(x, y, v, full=True)),
     "gaussian_nll_row_var_4": ([((4, 3), R), ((4, 3), R), ((4,), P)],
                                lambda x, y, v: F.gaussian_nll_loss(x, y, v, reduction="none")),
+    # Issue 9 (appended, so the rows above keep their inputs).
+    "elu": ([((3, 4), NZ)], F.elu),
+    "elu_alpha_0_5": ([((3, 4), NZ)], lambda x: F.elu(x, 0.5)),
+    "sin": ([((3, 4), R)], torch.sin),
+    "cos": ([((3, 4), R)], torch.cos),
+    "maximum_same": ([((3, 4), D), ((3, 4), D)], torch.maximum),
+    "maximum_bcast_2x3_3": ([((2, 3), D), ((3,), D)], torch.maximum),
+    "maximum_ties": ([((4, 3), G), ((4, 3), G)], torch.maximum),
+    "maximum_ties_bcast": ([((4, 3), G), ((3,), G)], torch.maximum),
+    "minimum_bcast_4x1x3_2x1": ([((4, 1, 3), D), ((2, 1), D)], torch.minimum),
+    "minimum_ties": ([((4, 3), G), ((4, 3), G)], torch.minimum),
+    "where_same": ([((3, 4), NZ), ((3, 4), R), ((3, 4), R)], lambda c, a, b: torch.where(c > 0, a, b)),
+    "where_bcast": ([((2, 1, 3), NZ), ((4, 3), R), ((2, 1, 1), R)], lambda c, a, b: torch.where(c > 0, a, b)),
+    "logsumexp_last": ([((3, 5), R)], lambda x: torch.logsumexp(x, -1)),
+    "logsumexp_dim0_keepdim": ([((3, 4, 2), R)], lambda x: torch.logsumexp(x, 0, keepdim=True)),
+    "logsumexp_middle": ([((2, 3, 4), R)], lambda x: torch.logsumexp(x, 1)),
+    "logsumexp_large": ([((2, 6), R)], lambda x: torch.logsumexp(x * 10.0 + 800.0, 1)),
+    "chunk_uneven": ([((2, 7, 2), R)], chunk_uneven),
+    "chunk_fewer_pieces": ([((5, 2), R)], chunk_fewer_pieces),
+    "split_sizes_last_dim": ([((2, 6), R)], split_sizes_last_dim),
+    "split_size_2_dim0": ([((5, 3), R)], split_size_2_dim0),
+    "repeat_more_dims": ([((2, 3), R)], lambda x: x.repeat(2, 1, 2) ** 2),
+    "repeat_same_rank": ([((3, 1, 2), R)], lambda x: x.repeat(1, 4, 1) * x),
+    "stack_init_list_repeated": ([((2, 3), R), ((2, 3), R)], lambda a, b: torch.stack([a, b, a], -1) ** 2),
 }
 
-NO_GRAD = {("bce_logits_pos_weight", 2)}
+NO_GRAD = {("bce_logits_pos_weight", 2), ("where_same", 0), ("where_bcast", 0)}
 
 
 def entry(t):

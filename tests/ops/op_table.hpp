@@ -66,6 +66,16 @@ inline Domain distinct_domain() {
           }};
 }
 
+/// Integers -1, 0 and 1: many exact ties between two inputs (maximum/minimum's half-and-half
+/// rule, which a central difference at a tie also gives).
+inline Domain grid_domain() {
+  return {"grid", [](const Shape& s, Generator& g) {
+            Tensor<double> t = Tensor<double>::empty(s);
+            for (auto& v : t.span()) v = static_cast<double>(g.integer(-1, 1));
+            return t;
+          }};
+}
+
 struct OpArg {
   Shape shape;
   Domain domain;
@@ -82,14 +92,15 @@ struct OpCase {
 /// GoogleTest prints a row by its name (not as raw bytes).
 inline void PrintTo(const OpCase& c, std::ostream* os) { *os << c.name; }
 
-/// The ops issue 2 requires a gradient check for; every one needs a row.
+/// The ops issues 2 and 9 require a gradient check for; every one needs a row.
 inline const std::vector<std::string>& required_ops() {
   static const std::vector<std::string> ops{
       "add", "sub", "mul", "div", "neg", "exp", "log", "sqrt", "pow", "abs", "clamp", "tanh",
       "sigmoid", "relu", "leaky_relu", "gelu", "silu", "mish", "softmax", "log_softmax", "sum",
       "mean", "var", "max", "matmul", "linear", "reshape", "permute", "concat", "slice",
       "index_select", "mse_loss", "smooth_l1_loss", "binary_cross_entropy_with_logits",
-      "gaussian_nll_loss"};
+      "gaussian_nll_loss", "elu", "sin", "cos", "minimum", "maximum", "where", "logsumexp", "chunk", "split",
+      "repeat", "stack"};
   return ops;
 }
 
@@ -115,7 +126,7 @@ using Xs = std::vector<Var<double>>;
 
 inline std::vector<OpCase> build_op_cases() {
   const Domain R = real_domain(), P = positive_domain(), U = unit_domain(), D = distinct_domain();
-  const Domain NZ = away_from({0.0});
+  const Domain NZ = away_from({0.0}), G = grid_domain();
   std::vector<OpCase> t;
   auto row = [&t](std::string name, std::string op, std::vector<OpArg> args, GradFn fn,
                   GradCheckOptions opt = {}) {
@@ -258,6 +269,55 @@ inline std::vector<OpCase> build_op_cases() {
       [](const Xs& x) { return gaussian_nll_loss(x[0], x[1], x[2], true); });
   row("gaussian_nll_row_var_4", "gaussian_nll_loss", {{{4, 3}, R}, {{4, 3}, R}, {{4}, P}},
       [](const Xs& x) { return gaussian_nll_loss(x[0], x[1], x[2], false, 1e-6, Reduction::None); });
+
+  // Issue 9's element-wise ops. minimum/maximum: distinct values, broadcasting, and exact
+  // ties (grid values), where torch splits the gradient half and half. where: the
+  // condition is x[0] > 0 (a constant; its row input gets no gradient).
+  row("elu", "elu", {{{3, 4}, NZ}}, [](const Xs& x) { return elu(x[0]); });
+  row("elu_alpha_0_5", "elu", {{{3, 4}, NZ}}, [](const Xs& x) { return elu(x[0], 0.5); });
+  row("sin", "sin", {{{3, 4}, R}}, [](const Xs& x) { return sin(x[0]); });
+  row("cos", "cos", {{{3, 4}, R}}, [](const Xs& x) { return cos(x[0]); });
+  row("maximum_same", "maximum", {{{3, 4}, D}, {{3, 4}, D}}, [](const Xs& x) { return maximum(x[0], x[1]); });
+  row("maximum_bcast_2x3_3", "maximum", {{{2, 3}, D}, {{3}, D}}, [](const Xs& x) { return maximum(x[0], x[1]); });
+  row("maximum_ties", "maximum", {{{4, 3}, G}, {{4, 3}, G}}, [](const Xs& x) { return maximum(x[0], x[1]); });
+  row("maximum_ties_bcast", "maximum", {{{4, 3}, G}, {{3}, G}}, [](const Xs& x) { return maximum(x[0], x[1]); });
+  row("minimum_bcast_4x1x3_2x1", "minimum", {{{4, 1, 3}, D}, {{2, 1}, D}},
+      [](const Xs& x) { return minimum(x[0], x[1]); });
+  row("minimum_ties", "minimum", {{{4, 3}, G}, {{4, 3}, G}}, [](const Xs& x) { return minimum(x[0], x[1]); });
+  row("where_same", "where", {{{3, 4}, NZ}, {{3, 4}, R}, {{3, 4}, R}}, [](const Xs& x) {
+    return where(map(x[0].value(), [](double v) { return v > 0 ? 1.0 : 0.0; }), x[1], x[2]);
+  });
+  row("where_bcast", "where", {{{2, 1, 3}, NZ}, {{4, 3}, R}, {{2, 1, 1}, R}}, [](const Xs& x) {
+    return where(map(x[0].value(), [](double v) { return v > 0 ? 1.0 : 0.0; }), x[1], x[2]);
+  });
+  row("logsumexp_last", "logsumexp", {{{3, 5}, R}}, [](const Xs& x) { return logsumexp(x[0], -1); });
+  row("logsumexp_dim0_keepdim", "logsumexp", {{{3, 4, 2}, R}}, [](const Xs& x) { return logsumexp(x[0], 0, true); });
+  row("logsumexp_middle", "logsumexp", {{{2, 3, 4}, R}}, [](const Xs& x) { return logsumexp(x[0], 1); });
+  row("logsumexp_large", "logsumexp", {{{2, 6}, R}},  // exp(500) overflows double without the shift
+      [](const Xs& x) { return logsumexp(x[0] * 10.0 + 800.0, 1); });
+
+  // Issue 9's tensor manipulation: pieces recombined with different functions, so each
+  // piece's gradient must land in its own place.
+  row("chunk_uneven", "chunk", {{{2, 7, 2}, R}}, [](const Xs& x) {
+    const auto p = chunk(x[0], 3, 1);  // sizes 3, 3, 1
+    return concat({square(p[0]), p[1] * 2.0, exp(p[2])}, 1);
+  });
+  row("chunk_fewer_pieces", "chunk", {{{5, 2}, R}}, [](const Xs& x) {
+    const auto p = chunk(x[0], 4);  // sizes 2, 2, 1: three pieces
+    return concat({p[2], p[0] * 3.0, square(p[1])}, 0);
+  });
+  row("split_sizes_last_dim", "split", {{{2, 6}, R}}, [](const Xs& x) {
+    const auto p = split(x[0], {1, 3, 2}, -1);
+    return concat({p[2], square(p[0]), p[1] * -1.5}, 1);
+  });
+  row("split_size_2_dim0", "split", {{{5, 3}, R}}, [](const Xs& x) {
+    const auto p = split(x[0], 2);  // sizes 2, 2, 1
+    return concat({p[1] * 2.0, p[2], square(p[0])}, 0);
+  });
+  row("repeat_more_dims", "repeat", {{{2, 3}, R}}, [](const Xs& x) { return square(repeat(x[0], {2, 1, 2})); });
+  row("repeat_same_rank", "repeat", {{{3, 1, 2}, R}}, [](const Xs& x) { return repeat(x[0], {1, 4, 1}) * x[0]; });
+  row("stack_init_list_repeated", "stack", {{{2, 3}, R}, {{2, 3}, R}},
+      [](const Xs& x) { return square(stack({x[0], x[1], x[0]}, -1)); });
 
   return t;
 }

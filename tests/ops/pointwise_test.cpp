@@ -96,4 +96,23 @@ TEST(Pointwise, ClampRejectsInvertedBounds) {
   EXPECT_TRUE(fec::testing::throws_with<fec::ValueError>([&] { fec::clamp(x, 1.0, -1.0); }, {"clamp()", "1", "-1"}));
 }
 
+TEST(Pointwise, EluSinCosValuesAndTorchsGradientAtZero) {
+  // elu: x for x > 0, alpha (e^x - 1) below; torch's derivative at 0 is alpha.
+  const Var<double> x(T1::from({4}, {-2.0, -0.5, 0.0, 1.5}));
+  EXPECT_NEAR(fec::elu(x).value()[0], std::expm1(-2.0), 1e-15);
+  EXPECT_NEAR(fec::elu(x, 0.3).value()[1], 0.3 * std::expm1(-0.5), 1e-15);
+  EXPECT_EQ(fec::elu(x, 0.3).value()[2], 0.0);
+  EXPECT_EQ(fec::elu(x, 0.3).value()[3], 1.5);
+  EXPECT_EQ(grad_at([](const Var<double>& v) { return fec::elu(v, 0.3); }, 0.0), 0.3);
+  EXPECT_EQ(grad_at([](const Var<double>& v) { return fec::elu(v, 0.3); }, 2.0), 1.0);
+  EXPECT_NEAR(grad_at([](const Var<double>& v) { return fec::elu(v, 2.0); }, -1.0), 2.0 * std::exp(-1.0), 1e-15);
+  // sin^2 + cos^2 = 1 and the derivatives at pi/3.
+  const Var<double> t(T1::from({3}, {-1.0, 0.3, 2.5}));
+  const T1 s = fec::sin(t).value(), c = fec::cos(t).value();
+  for (int i = 0; i < 3; ++i) EXPECT_NEAR(s[i] * s[i] + c[i] * c[i], 1.0, 1e-15);
+  const double third = std::numbers::pi / 3;
+  EXPECT_NEAR(grad_at([](const Var<double>& v) { return fec::sin(v); }, third), 0.5, 1e-15);
+  EXPECT_NEAR(grad_at([](const Var<double>& v) { return fec::cos(v); }, third), -std::sqrt(3.0) / 2, 1e-15);
+}
+
 }  // namespace FEC_TEST_UNIT

@@ -103,4 +103,44 @@ TEST(Reduce, ErrorsNameTheCallAndShape) {
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::max(empty); }, {"max()", "[0, 3]"}));
 }
 
+TEST(Reduce, LogsumexpIsStableAndMatchesTheDirectFormula) {
+  fec::Generator g(8);
+  const Tensor<double> x = fec::randn<double>({3, 4, 2}, g);
+  const Var<double> v(x);
+  const Tensor<double> r = fec::logsumexp(v, 1).value();
+  ASSERT_EQ(r.shape(), (Shape{3, 2}));
+  for (int o = 0; o < 3; ++o)
+    for (int i = 0; i < 2; ++i) {
+      double s = 0;
+      for (int k = 0; k < 4; ++k) s += std::exp(x.at({o, k, i}));
+      EXPECT_NEAR(r.at({o, i}), std::log(s), 1e-14);
+    }
+  EXPECT_EQ(fec::logsumexp(v, -1, true).shape(), (Shape{3, 4, 1}));
+  // Values whose exp overflows (1000) or underflows (-1000) in double.
+  const Var<double> big(Tensor<double>::from({2, 2}, {1000, 1000, -1000, -1000 + std::log(3.0)}));
+  const Tensor<double> b = fec::logsumexp(big, 1).value();
+  EXPECT_NEAR(b[0], 1000 + std::log(2.0), 1e-12);
+  EXPECT_NEAR(b[1], -1000 + std::log(4.0), 1e-12);
+  // Infinite rows as torch: all -inf gives -inf, a +inf gives +inf; NaN propagates.
+  const double inf = std::numeric_limits<double>::infinity(), nan = std::numeric_limits<double>::quiet_NaN();
+  const Tensor<double> s =
+      fec::logsumexp(Var<double>(Tensor<double>::from({3, 2}, {-inf, -inf, 1, inf, nan, 0})), 1).value();
+  EXPECT_EQ(s[0], -inf);
+  EXPECT_EQ(s[1], inf);
+  EXPECT_TRUE(std::isnan(s[2]));
+  // An empty reduced dimension gives -inf (the log of an empty sum), as torch does.
+  const Tensor<double> e = fec::logsumexp(Var<double>(Tensor<double>::zeros({0, 3})), 0).value();
+  ASSERT_EQ(e.shape(), (Shape{3}));
+  EXPECT_EQ(e[0], -inf);
+}
+
+TEST(Reduce, LogsumexpGradientIsSoftmax) {
+  fec::Generator g(9);
+  const Var<double> p = fec::param(fec::randn<double>({2, 5}, g));
+  fec::sum(fec::logsumexp(p, 1)).backward();
+  const Tensor<double> sm = fec::softmax(Var<double>(p.value()), 1).value();
+  for (fec::index_t i = 0; i < 10; ++i) EXPECT_NEAR(p.grad()[i], sm[i], 1e-15);
+  EXPECT_TRUE(fec::testing::throws_with<fec::ShapeError>([&] { fec::logsumexp(p, 2); }, {"logsumexp()", "2"}));
+}
+
 }  // namespace FEC_TEST_UNIT

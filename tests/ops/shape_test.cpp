@@ -82,4 +82,54 @@ TEST(ShapeOps, ErrorsNameTheCallAndShapes) {
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::flatten(x, 1, 0); }, {"flatten()"}));
 }
 
+TEST(ShapeOps, ChunkAndSplitFollowTorchsPieceSizes) {
+  const Var<double> x = iota({2, 7});
+  auto sizes = [](const std::vector<Var<double>>& ps, fec::index_t d) {
+    std::vector<fec::index_t> out;
+    for (const auto& p : ps) out.push_back(p.shape()[d]);
+    return out;
+  };
+  using Sizes = std::vector<fec::index_t>;
+  EXPECT_EQ(sizes(fec::chunk(x, 3, 1), 1), (Sizes{3, 3, 1}));
+  EXPECT_EQ(sizes(fec::chunk(x, 7, -1), 1), (Sizes{1, 1, 1, 1, 1, 1, 1}));
+  EXPECT_EQ(sizes(fec::chunk(x, 9, 1), 1), (Sizes{1, 1, 1, 1, 1, 1, 1}));  // fewer than asked
+  EXPECT_EQ(sizes(fec::chunk(iota({5}), 4), 0), (Sizes{2, 2, 1}));         // ceil(5/4) = 2: three pieces
+  EXPECT_EQ(sizes(fec::chunk(iota({0, 2}), 3), 0), (Sizes{0, 0, 0}));      // torch: `chunks` empty pieces
+  EXPECT_EQ(sizes(fec::split(x, 3, 1), 1), (Sizes{3, 3, 1}));
+  EXPECT_EQ(sizes(fec::split(x, 10, 1), 1), (Sizes{7}));
+  EXPECT_EQ(sizes(fec::split(x, {2, 0, 5}, 1), 1), (Sizes{2, 0, 5}));
+  EXPECT_EQ(sizes(fec::split(x, {7}, 1), 1), (Sizes{7}));  // a braced list is a list of sizes
+  EXPECT_EQ(sizes(fec::split(iota({0, 2}), 2), 0), (Sizes{0}));
+  const auto p = fec::split(x, {2, 5}, 1);
+  EXPECT_EQ(p[1].value().to_vector(), (Vec{2, 3, 4, 5, 6, 9, 10, 11, 12, 13}));
+  using fec::testing::throws_with;
+  EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::split(x, {2, 4}, 1); }, {"split()", "6", "[2, 7]", "7"}));
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { fec::split(x, 0, 1); }, {"split()", "0", "[2, 7]"}));
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { fec::chunk(x, 0, 1); }, {"chunk()", "0"}));
+  EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::chunk(x, 2, 2); }, {"chunk()", "2", "rank-2"}));
+}
+
+TEST(ShapeOps, RepeatTilesLikeTorch) {
+  const Var<double> x = iota({2, 3});  // [[0 1 2] [3 4 5]]
+  const Var<double> r = fec::repeat(x, {2, 2});
+  EXPECT_EQ(r.shape(), (Shape{4, 6}));
+  EXPECT_EQ(r.value().to_vector(), (Vec{0, 1, 2, 0, 1, 2, 3, 4, 5, 3, 4, 5, 0, 1, 2, 0, 1, 2, 3, 4, 5, 3, 4, 5}));
+  EXPECT_EQ(fec::repeat(x, {3, 1, 1}).shape(), (Shape{3, 2, 3}));  // leading dims added
+  EXPECT_EQ(fec::repeat(x, {0, 1}).shape(), (Shape{0, 3}));
+  // Each element appears (product of repeats) times, so its gradient is that count.
+  const Var<double> p = fec::param(Tensor<double>::ones({2, 3}));
+  fec::sum(fec::repeat(p, {2, 1, 3})).backward();
+  EXPECT_EQ(p.grad().to_vector(), Vec(6, 6.0));
+  using fec::testing::throws_with;
+  EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::repeat(x, {2}); }, {"repeat()", "1 repeat counts", "[2, 3]"}));
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { fec::repeat(x, {1, -1}); }, {"repeat()", "-1"}));
+}
+
+TEST(ShapeOps, ConcatAndStackTakeBracedLists) {
+  const Var<double> a = iota({2, 1}), b = iota({2, 2});
+  EXPECT_EQ(fec::concat({a, b}, 1).value().to_vector(), (Vec{0, 0, 1, 1, 2, 3}));
+  EXPECT_EQ(fec::stack({a, a}, 0).shape(), (Shape{2, 2, 1}));
+  EXPECT_TRUE(fec::testing::throws_with<fec::ShapeError>([&] { fec::stack({a, b}, 0); }, {"stack()", "[2, 1]", "[2, 2]"}));
+}
+
 }  // namespace FEC_TEST_UNIT
