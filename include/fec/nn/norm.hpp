@@ -318,7 +318,7 @@ using InstanceNorm3d = InstanceNormNd<T, 3>;
 
 struct RMSNormOptions {
   Shape normalized_shape;
-  std::optional<double> eps;  // nullopt: machine epsilon of T, as torch's None
+  std::optional<double> eps = std::nullopt;  // machine epsilon of T, as torch's None
   bool elementwise_affine = true;
 };
 

@@ -15,6 +15,7 @@
 #include <limits>
 #include <span>
 #include <optional>
+#include <type_traits>
 #include <vector>
 
 #include "fec/kernels/norm.hpp"
@@ -23,6 +24,13 @@
 namespace fec {
 
 namespace ops::detail {
+
+/// Optional arguments as pointers that take no part in deducing T, so `nullptr` can be
+/// passed without naming the type: layer_norm(x, {5}, nullptr, nullptr, 1e-3).
+template <std::floating_point T>
+using VarPtr = const std::type_identity_t<Var<T>>*;
+template <std::floating_point T>
+using TensorPtr = std::type_identity_t<Tensor<T>>*;
 
 /// The optional inputs of a norm op gathered into one input list: x first, then weight and
 /// bias when given; wi / bi are their positions (-1 when absent). No heap: inference path.
@@ -113,8 +121,8 @@ struct LayerNormResult {
 
 /// torch.native_layer_norm: layer_norm that also returns the statistics it used.
 template <std::floating_point T>
-LayerNormResult<T> native_layer_norm(const Var<T>& x, const Shape& normalized_shape, const Var<T>* weight = nullptr,
-                                     const Var<T>* bias = nullptr, double eps = 1e-5) {
+LayerNormResult<T> native_layer_norm(const Var<T>& x, const Shape& normalized_shape, ops::detail::VarPtr<T> weight = nullptr,
+                                     ops::detail::VarPtr<T> bias = nullptr, double eps = 1e-5) {
   const index_t d = ops::detail::check_trailing(x, normalized_shape, "layer_norm()");
   FEC_CHECK(eps >= 0, ValueError, "layer_norm(): eps must be >= 0, got ", eps);
   for (const Var<T>* p : {weight, bias})
@@ -139,8 +147,8 @@ LayerNormResult<T> native_layer_norm(const Var<T>& x, const Shape& normalized_sh
 /// torch.nn.functional.layer_norm: normalises over the trailing dims `normalized_shape`;
 /// weight and bias (optional) have that shape.
 template <std::floating_point T>
-Var<T> layer_norm(const Var<T>& x, const Shape& normalized_shape, const Var<T>* weight = nullptr,
-                  const Var<T>* bias = nullptr, double eps = 1e-5) {
+Var<T> layer_norm(const Var<T>& x, const Shape& normalized_shape, ops::detail::VarPtr<T> weight = nullptr,
+                  ops::detail::VarPtr<T> bias = nullptr, double eps = 1e-5) {
   const index_t d = ops::detail::check_trailing(x, normalized_shape, "layer_norm()");
   FEC_CHECK(eps >= 0, ValueError, "layer_norm(): eps must be >= 0, got ", eps);
   for (const Var<T>* p : {weight, bias})
@@ -159,8 +167,8 @@ Var<T> layer_norm(const Var<T>& x, const Shape& normalized_shape, const Var<T>& 
 /// torch.nn.functional.group_norm: x [N, C, *], statistics per sample and group of
 /// C / num_groups channels; weight and bias (optional) are [C].
 template <std::floating_point T>
-Var<T> group_norm(const Var<T>& x, index_t num_groups, const Var<T>* weight = nullptr, const Var<T>* bias = nullptr,
-                  double eps = 1e-5) {
+Var<T> group_norm(const Var<T>& x, index_t num_groups, ops::detail::VarPtr<T> weight = nullptr,
+                  ops::detail::VarPtr<T> bias = nullptr, double eps = 1e-5) {
   FEC_CHECK(x.dim() >= 2, ShapeError, "group_norm(): expected input (N, C, *) of rank >= 2, got ",
             to_string(x.shape()));
   const index_t c = x.shape()[1];
@@ -187,8 +195,9 @@ Var<T> group_norm(const Var<T>& x, index_t num_groups, const Var<T>& weight, con
 /// unbiased variance for running_var). Not training: normalise with the running
 /// statistics, which must be given. weight and bias are optional [C].
 template <std::floating_point T>
-Var<T> batch_norm(const Var<T>& x, Tensor<T>* running_mean, Tensor<T>* running_var, const Var<T>* weight,
-                  const Var<T>* bias, bool training, double momentum = 0.1, double eps = 1e-5) {
+Var<T> batch_norm(const Var<T>& x, ops::detail::TensorPtr<T> running_mean, ops::detail::TensorPtr<T> running_var,
+                  ops::detail::VarPtr<T> weight, ops::detail::VarPtr<T> bias, bool training, double momentum = 0.1,
+                  double eps = 1e-5) {
   FEC_CHECK(x.dim() >= 2, ShapeError, "batch_norm(): expected input (N, C, *) of rank >= 2, got ",
             to_string(x.shape()));
   const index_t c = x.shape()[1];
@@ -249,9 +258,10 @@ Var<T> batch_norm(const Var<T>& x, Tensor<T>* running_mean, Tensor<T>* running_v
 /// statistics given, these move towards the batch means of the per-instance means and
 /// unbiased variances with `momentum`. weight and bias are optional [C].
 template <std::floating_point T>
-Var<T> instance_norm(const Var<T>& x, Tensor<T>* running_mean = nullptr, Tensor<T>* running_var = nullptr,
-                     const Var<T>* weight = nullptr, const Var<T>* bias = nullptr, bool use_input_stats = true,
-                     double momentum = 0.1, double eps = 1e-5) {
+Var<T> instance_norm(const Var<T>& x, ops::detail::TensorPtr<T> running_mean = nullptr,
+                     ops::detail::TensorPtr<T> running_var = nullptr, ops::detail::VarPtr<T> weight = nullptr,
+                     ops::detail::VarPtr<T> bias = nullptr, bool use_input_stats = true, double momentum = 0.1,
+                     double eps = 1e-5) {
   constexpr const char* call = "instance_norm()";
   FEC_CHECK(x.dim() >= 2, ShapeError, call, ": expected input (N, C, *) of rank >= 2, got ", to_string(x.shape()));
   const index_t n = x.shape()[0], c = x.shape()[1];
@@ -298,7 +308,7 @@ Var<T> instance_norm(const Var<T>& x, Tensor<T>* running_mean = nullptr, Tensor<
 /// the trailing dims `normalized_shape`; weight (optional) has that shape; eps defaults to
 /// std::numeric_limits<T>::epsilon() (torch.finfo(dtype).eps).
 template <std::floating_point T>
-Var<T> rms_norm(const Var<T>& x, const Shape& normalized_shape, const Var<T>* weight = nullptr,
+Var<T> rms_norm(const Var<T>& x, const Shape& normalized_shape, ops::detail::VarPtr<T> weight = nullptr,
                 std::optional<double> eps = std::nullopt) {
   const index_t d = ops::detail::check_trailing(x, normalized_shape, "rms_norm()");
   const double e = eps.value_or(static_cast<double>(std::numeric_limits<T>::epsilon()));
