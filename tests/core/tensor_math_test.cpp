@@ -167,4 +167,33 @@ TEST(TensorMath, ErrorsNameTheCallAndBothShapes) {
   EXPECT_TRUE(throws_with<fec::ValueError>([&] { fec::max(u); }, {"max(Tensor)", "undefined"}));
 }
 
+TEST(TensorMath, InPlaceOperatorsBumpTheVersionSoBackwardRefusesStaleValues) {
+  Tensor<double> t = Tensor<double>::from({2}, {1, 2});
+  for (int op = 0; op < 8; ++op) {
+    const auto before = t.version();
+    switch (op) {
+      case 0: t += 1.0; break;
+      case 1: t -= 1.0; break;
+      case 2: t *= 2.0; break;
+      case 3: t /= 2.0; break;
+      case 4: t += Tensor<double>::ones({2}); break;
+      case 5: t -= Tensor<double>::ones({1}); break;
+      case 6: t *= Tensor<double>::scalar(1); break;
+      default: t /= Tensor<double>::ones({2}); break;
+    }
+    EXPECT_NE(t.version(), before) << "operator " << op;
+  }
+  // A graph saved x's value; an in-place write through another handle makes backward throw.
+  const fec::Var<double> x = fec::param(Tensor<double>::from({2}, {1, 2}));
+  const fec::Var<double> y = fec::sum(x * x);
+  Tensor<double> handle = x.value();
+  handle *= 3.0;
+  EXPECT_THROW(y.backward(), fec::Error);
+  // Out-of-place operators leave the version alone.
+  const auto v = t.version();
+  const Tensor<double> r = t * 2.0 + t;
+  EXPECT_EQ(t.version(), v);
+  EXPECT_EQ(r.to_vector(), (Vec{3 * t[0], 3 * t[1]}));
+}
+
 }  // namespace FEC_TEST_UNIT

@@ -46,7 +46,7 @@ TEST(OpTable, GradcheckRejectsAWrongBackwardRule) {
     return fec::autograd::record(fec::kernels::map(x[0].value(), [](double v) { return v * v; }), "bad_square",
                                  {&x[0]}, [](fec::autograd::Node<double>& n) {
                                    fec::ops::detail::send(
-                                       n, 0, fec::kernels::zip(n.grad, n.inputs[0]->value,
+                                       n, 0, fec::kernels::zip(n.grad, n.input_value(0),
                                                                [](double g, double v) { return 3 * g * v; }, "t"));
                                  });
   };

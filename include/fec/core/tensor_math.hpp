@@ -28,15 +28,6 @@ void require_defined(const Tensor<T>& t, const char* call, const char* which = "
   FEC_CHECK(t.defined(), ValueError, call, ": ", which, " is undefined");
 }
 
-/// Bumps the tensor's version counter after an in-place write, once Tensor has one (so a
-/// backward rule that saved the old value notices).
-// TODO(version): Tensor::mark_modified() is being added to core/tensor.hpp; this calls it as
-// soon as it exists, after every in-place write in this file.
-template <std::floating_point T>
-void mark_modified(Tensor<T>& t) {
-  if constexpr (requires { t.mark_modified(); }) t.mark_modified();
-}
-
 template <std::floating_point T, class F>
 Tensor<T> binary(const Tensor<T>& a, const Tensor<T>& b, F f, const char* call) {
   require_defined(a, call, "the left tensor");
@@ -69,7 +60,7 @@ Tensor<T>& binary_inplace(Tensor<T>& a, const Tensor<T>& b, F f, const char* cal
       });
     }
   }
-  mark_modified(a);
+  a.mark_modified();  // a backward rule that saved the old value now refuses to run
   return a;
 }
 
@@ -81,7 +72,7 @@ Tensor<T>& unary_inplace(Tensor<T>& a, F f, const char* call) {
   parallel_for(0, a.numel(), 32768, [&](index_t lo, index_t hi) {
     for (index_t i = lo; i < hi; ++i) pa[i] = f(pa[i]);
   });
-  mark_modified(a);
+  a.mark_modified();  // a backward rule that saved the old value now refuses to run
   return a;
 }
 

@@ -227,12 +227,9 @@ Var<T> batch_norm(const Var<T>& x, ops::detail::TensorPtr<T> running_mean, ops::
                               bias ? bias->value().data() : nullptr, y.data(), mean.data(), rstd.data(),
                               running_mean ? running_mean->data() : nullptr,
                               running_var ? running_var->data() : nullptr, v, training, momentum, eps);
-  if (update) {
-    // TODO(version): running_mean and running_var were written in place above.
-    if constexpr (requires { running_mean->mark_modified(); }) {
-      running_mean->mark_modified();
-      running_var->mark_modified();
-    }
+  if (update) {  // written in place above
+    running_mean->mark_modified();
+    running_var->mark_modified();
   }
   const ops::detail::NormInputs<T> in(x, weight, bias);
   return autograd::record(std::move(y), "batch_norm", in.list(),
@@ -296,11 +293,8 @@ Var<T> instance_norm(const Var<T>& x, ops::detail::TensorPtr<T> running_mean = n
     rm[ch] = static_cast<T>((1 - momentum) * rm[ch] + momentum * sm / static_cast<double>(n));
     rv[ch] = static_cast<T>((1 - momentum) * rv[ch] + momentum * sv / static_cast<double>(n));
   }
-  // TODO(version): running_mean and running_var were written in place above.
-  if constexpr (requires { running_mean->mark_modified(); }) {
-    running_mean->mark_modified();
-    running_var->mark_modified();
-  }
+  running_mean->mark_modified();
+  running_var->mark_modified();
   return y;
 }
 
