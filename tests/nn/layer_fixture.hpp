@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "fec/nn/module.hpp"
+#include "support/expect_error.hpp"
 #include "support/fixtures.hpp"
 
 namespace fec::testing::layers {
