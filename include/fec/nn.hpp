@@ -18,3 +18,4 @@
 #include "fec/nn/pooling.hpp"
 #include "fec/nn/upsample.hpp"
 #include "fec/ops/attention.hpp"
+#include "fec/ops/norm.hpp"
