@@ -93,9 +93,9 @@ double evaluate(Policy& policy, const Batch& b, fec::conditioning::FutureConditi
   using fec::conditioning::FutureCondition;
   Var<float> e = policy.embed(b.clips);  // [N, 16, d_e]
   const index_t n = b.obs.size(0);
-  if (condition == FutureCondition::NoFuture) {  // the null future: first frame, 16 times
+  if (condition == FutureCondition::no_future) {  // the null future: first frame, 16 times
     e = fec::index_select(e, 1, fec::conditioning::null_indices(kFrames, kFrames));
-  } else if (condition == FutureCondition::WrongFuture) {  // another sample's future
+  } else if (condition == FutureCondition::wrong_future) {  // another sample's future
     std::vector<index_t> other(static_cast<std::size_t>(n));
     for (index_t k = 0; k < n; ++k) other[k] = (k + n / 2) % n;
     e = fec::index_select(e, 0, other);
@@ -132,13 +132,13 @@ int main(int argc, char** argv) {
       adam.step();
       if (step == 1 || step % 50 == 0 || step == steps)
         std::printf("  step %4d  train loss %.5f  test loss (GTFuture) %.5f\n", step, loss.item(),
-                    evaluate(policy, test, FutureCondition::GTFuture));
+                    evaluate(policy, test, FutureCondition::gt_future));
     }
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::printf("trained in %.1f s\n\nTest action MSE by future condition (lower is better):\n", secs);
     double results[3];
     int i = 0;
-    for (FutureCondition c : {FutureCondition::GTFuture, FutureCondition::NoFuture, FutureCondition::WrongFuture}) {
+    for (FutureCondition c : {FutureCondition::gt_future, FutureCondition::no_future, FutureCondition::wrong_future}) {
       results[i] = evaluate(policy, test, c);
       std::printf("  %-12s %.5f\n", std::string(fec::conditioning::to_string(c)).c_str(), results[i++]);
     }
@@ -147,7 +147,7 @@ int main(int argc, char** argv) {
     fec::Generator other(seed + 1);
     Policy reloaded(other);
     fec::nn::load_state_dict(reloaded, fec::io::load_tensors<float>(out));
-    const bool same = evaluate(reloaded, test, FutureCondition::GTFuture) == results[0];
+    const bool same = evaluate(reloaded, test, FutureCondition::gt_future) == results[0];
     std::printf("\nweights written to %s and reloaded: %s\n", out.c_str(), same ? "identical predictions" : "MISMATCH");
     const bool future_helps = results[0] < 0.5 * results[1] && results[0] < 0.5 * results[2];
     std::printf("%s\n", future_helps ? "GTFuture beats NoFuture and WrongFuture: the policy uses the future."

@@ -10,7 +10,7 @@ using namespace fec::conditioning;
 
 TEST(FutureCondition, NamesRoundTripAndUnknownNamesListTheValidOnes) {
   for (FutureCondition c : all_future_conditions) EXPECT_EQ(parse_future_condition(to_string(c)), c);
-  EXPECT_EQ(to_string(FutureCondition::GTFuture), "GTFuture");
+  EXPECT_EQ(to_string(FutureCondition::gt_future), "GTFuture");
   try {
     parse_future_condition("GoodFuture");
     FAIL();

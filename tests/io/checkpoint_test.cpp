@@ -147,16 +147,16 @@ TEST(Checkpoint, LayoutStoresGeneratorWordsAndStepExactly) {
   (void)a.data.normal();
   save_checkpoint<double>(path, a.checkpoint());
   const auto f = SafetensorsFile::open(path);
-  EXPECT_EQ(f.entry("module/model/fc1.weight").dtype, Dtype::F64);
+  EXPECT_EQ(f.entry("module/model/fc1.weight").dtype, Dtype::f64);
   EXPECT_EQ(f.entry("module/model/bn.num_batches_tracked").shape, Shape{});
-  EXPECT_EQ(f.entry("optim/optimizer/state.0.max_exp_avg_sq").dtype, Dtype::F64);
+  EXPECT_EQ(f.entry("optim/optimizer/state.0.max_exp_avg_sq").dtype, Dtype::f64);
   EXPECT_TRUE(f.contains("optim/optimizer/group.0.lr"));
-  EXPECT_EQ(f.entry("sched/scheduler/last_step").dtype, Dtype::F64);
-  EXPECT_EQ(f.entry("rng/data/state").dtype, Dtype::U64);
+  EXPECT_EQ(f.entry("sched/scheduler/last_step").dtype, Dtype::f64);
+  EXPECT_EQ(f.entry("rng/data/state").dtype, Dtype::u64);
   EXPECT_EQ(f.entry("rng/data/state").shape, Shape{4});
-  EXPECT_EQ(f.entry("rng/data/has_spare_normal").dtype, Dtype::BOOL);
-  EXPECT_EQ(f.entry("rng/data/spare_normal").dtype, Dtype::F64);
-  EXPECT_EQ(f.entry("step").dtype, Dtype::I64);
+  EXPECT_EQ(f.entry("rng/data/has_spare_normal").dtype, Dtype::boolean);
+  EXPECT_EQ(f.entry("rng/data/spare_normal").dtype, Dtype::f64);
+  EXPECT_EQ(f.entry("step").dtype, Dtype::i64);
 
   const Generator::Snapshot s = a.data.snapshot();
   const auto words = f.read_as<std::uint64_t>("rng/data/state");
@@ -517,7 +517,7 @@ TEST_F(CheckpointBadInput, CorruptGeneratorEntriesAreParseErrorsNamingFileAndEnt
       {"zero_state", [](RawFile& r) { r.entries["rng/data/state"].bytes.assign(32, std::byte{0}); },
        "rng/data/state: all four words are zero"},
       {"wrong_dtype",
-       [](RawFile& r) { r.entries["rng/data/state"].dtype = Dtype::I64; },
+       [](RawFile& r) { r.entries["rng/data/state"].dtype = Dtype::i64; },
        "rng/data/state: dtype I64, expected U64"},
       {"wrong_shape",
        [](RawFile& r) {
@@ -533,7 +533,7 @@ TEST_F(CheckpointBadInput, CorruptGeneratorEntriesAreParseErrorsNamingFileAndEnt
        [](RawFile& r) { r.entries["rng/extra/state"] = r.entries["rng/data/state"]; },
        "rng/extra/state: unexpected entry"},
       {"spare_as_float",
-       [](RawFile& r) { r.entries["rng/data/spare_normal"] = {Dtype::F32, {}, bytes_of({1.5f})}; },
+       [](RawFile& r) { r.entries["rng/data/spare_normal"] = {Dtype::f32, {}, bytes_of({1.5f})}; },
        "rng/data/spare_normal: dtype F32, expected F64"},
   };
   for (const Case& c : cases) {
@@ -568,13 +568,13 @@ TEST_F(CheckpointBadInput, MalformedEntriesAndMetadataAreParseErrors) {
       {"no_step", [](RawFile& r) { r.entries.erase("step"); }, "step: missing"},
       {"negative_step", [](RawFile& r) { r.entries["step"].bytes = bytes_of({std::int64_t{-3}}); },
        "step: -3 is negative"},
-      {"step_as_float", [](RawFile& r) { r.entries["step"] = {Dtype::F32, {}, bytes_of({8.0f})}; },
+      {"step_as_float", [](RawFile& r) { r.entries["step"] = {Dtype::f32, {}, bytes_of({8.0f})}; },
        "step: dtype F32, expected I64"},
       {"sched_as_float",
-       [](RawFile& r) { r.entries["sched/scheduler/last_step"] = {Dtype::F32, {}, bytes_of({8.0f})}; },
+       [](RawFile& r) { r.entries["sched/scheduler/last_step"] = {Dtype::f32, {}, bytes_of({8.0f})}; },
        "sched/scheduler/last_step: dtype F32, expected F64"},
       {"model_as_f16",
-       [](RawFile& r) { r.entries["module/model/fc2.bias"] = {Dtype::F16, {3}, std::vector<std::byte>(6)}; },
+       [](RawFile& r) { r.entries["module/model/fc2.bias"] = {Dtype::f16, {3}, std::vector<std::byte>(6)}; },
        "module/model/fc2.bias: dtype F16, expected F32"},
       {"unlisted_module", [](RawFile& r) { r.entries["module/critic/w"] = r.entries["step"]; },
        "module/critic/w: unexpected entry (the metadata lists no module 'critic')"},

@@ -34,12 +34,12 @@ TEST(Dtype, NamesSizesAndLookupAgree) {
 }
 
 TEST(Dtype, DtypeOfMapsCxxTypes) {
-  static_assert(dtype_of<float> == Dtype::F32);
-  static_assert(dtype_of<const double> == Dtype::F64);
-  static_assert(dtype_of<std::int64_t> == Dtype::I64);
-  static_assert(dtype_of<bool> == Dtype::BOOL);
-  static_assert(dtype_of<Float16> == Dtype::F16);
-  static_assert(dtype_of<BFloat16> == Dtype::BF16);
+  static_assert(dtype_of<float> == Dtype::f32);
+  static_assert(dtype_of<const double> == Dtype::f64);
+  static_assert(dtype_of<std::int64_t> == Dtype::i64);
+  static_assert(dtype_of<bool> == Dtype::boolean);
+  static_assert(dtype_of<Float16> == Dtype::f16);
+  static_assert(dtype_of<BFloat16> == Dtype::bf16);
   static_assert(!Element<std::byte>);
   static_assert(!Element<char>);
   static_assert(!Element<long double>);
@@ -277,24 +277,24 @@ TEST(ConvertElements, BoolRules) {
   // (std::vector<bool> has no data(), so bool destinations use plain arrays here.)
   const float f[3] = {0.0f, 1.0f, 0.5f};
   bool b[3] = {true, false, false};
-  convert_elements(Dtype::F32, reinterpret_cast<const std::byte*>(f), Dtype::BOOL,
+  convert_elements(Dtype::f32, reinterpret_cast<const std::byte*>(f), Dtype::boolean,
                    reinterpret_cast<std::byte*>(b), 2, "test");
   EXPECT_FALSE(b[0]);
   EXPECT_TRUE(b[1]);
-  EXPECT_THROW(convert_elements(Dtype::F32, reinterpret_cast<const std::byte*>(f), Dtype::BOOL,
+  EXPECT_THROW(convert_elements(Dtype::f32, reinterpret_cast<const std::byte*>(f), Dtype::boolean,
                                 reinterpret_cast<std::byte*>(b), 3, "test"),
                ValueError);
   const std::int32_t two = 2;
-  EXPECT_THROW(convert_elements(Dtype::I32, reinterpret_cast<const std::byte*>(&two), Dtype::BOOL,
+  EXPECT_THROW(convert_elements(Dtype::i32, reinterpret_cast<const std::byte*>(&two), Dtype::boolean,
                                 reinterpret_cast<std::byte*>(b), 1, "test"),
                ValueError);
   const std::vector<std::uint8_t> stored = {0, 1, 2};  // a BOOL buffer with a bad byte
   std::vector<float> out(3);
-  EXPECT_THROW(convert_elements(Dtype::BOOL, reinterpret_cast<const std::byte*>(stored.data()),
-                                Dtype::F32, reinterpret_cast<std::byte*>(out.data()), 3, "test"),
+  EXPECT_THROW(convert_elements(Dtype::boolean, reinterpret_cast<const std::byte*>(stored.data()),
+                                Dtype::f32, reinterpret_cast<std::byte*>(out.data()), 3, "test"),
                ParseError);
   std::vector<float> ok(2);
-  convert_elements(Dtype::BOOL, reinterpret_cast<const std::byte*>(stored.data()), Dtype::F32,
+  convert_elements(Dtype::boolean, reinterpret_cast<const std::byte*>(stored.data()), Dtype::f32,
                    reinterpret_cast<std::byte*>(ok.data()), 2, "test");
   EXPECT_EQ(ok, (std::vector<float>{0.0f, 1.0f}));
 }
@@ -304,13 +304,13 @@ TEST(ConvertElements, EveryPairOfDtypesConvertsSmallIntegers) {
   for (Dtype from : all_dtypes) {
     for (Dtype to : all_dtypes) {
       const std::vector<double> values =
-          (from == Dtype::BOOL || to == Dtype::BOOL) ? std::vector<double>{0, 1, 1} : std::vector<double>{0, 1, 3};
+          (from == Dtype::boolean || to == Dtype::boolean) ? std::vector<double>{0, 1, 1} : std::vector<double>{0, 1, 3};
       std::vector<std::byte> src(values.size() * dtype_size(from)), dst(values.size() * dtype_size(to));
-      convert_elements(Dtype::F64, reinterpret_cast<const std::byte*>(values.data()), from, src.data(),
+      convert_elements(Dtype::f64, reinterpret_cast<const std::byte*>(values.data()), from, src.data(),
                        values.size(), "to source");
       convert_elements(from, src.data(), to, dst.data(), values.size(), "pair");
       std::vector<double> back(values.size());
-      convert_elements(to, dst.data(), Dtype::F64, reinterpret_cast<std::byte*>(back.data()), values.size(),
+      convert_elements(to, dst.data(), Dtype::f64, reinterpret_cast<std::byte*>(back.data()), values.size(),
                        "back");
       EXPECT_EQ(back, values) << dtype_name(from) << " -> " << dtype_name(to);
     }

@@ -24,8 +24,8 @@ std::vector<std::byte> valid_file() {
   w.add("layer.weight", {3, 4}, std::vector<float>(12, 0.5f));
   w.add("layer.bias", {4}, std::vector<double>{1, 2, 3, 4});
   w.add("steps", {}, std::vector<std::int64_t>{12});
-  w.add("half", {2, 2}, std::vector<float>{1, 2, 3, 4}, Dtype::F16);
-  w.add("mask", {3}, std::vector<std::uint8_t>{1, 0, 1}, Dtype::BOOL);
+  w.add("half", {2, 2}, std::vector<float>{1, 2, 3, 4}, Dtype::f16);
+  w.add("mask", {3}, std::vector<std::uint8_t>{1, 0, 1}, Dtype::boolean);
   w.add("empty", {0, 7}, std::vector<float>{});
   return w.to_bytes();
 }

@@ -77,7 +77,7 @@ TEST(SafetensorsReader, ParsesReferenceExampleFile) {
   bytes.resize(bytes.size() + 16, std::byte{0});
   const auto f = SafetensorsFile::from_bytes(bytes);
   ASSERT_EQ(f.size(), 1u);
-  EXPECT_EQ(f.entry("test").dtype, Dtype::I32);
+  EXPECT_EQ(f.entry("test").dtype, Dtype::i32);
   EXPECT_EQ(f.entry("test").shape, (Shape{2, 2}));
   EXPECT_EQ(f.read_as<std::int32_t>("test"), (std::vector<std::int32_t>(4, 0)));
   EXPECT_EQ(f.data_offset(), 68u);
@@ -128,7 +128,7 @@ TEST(Safetensors, RoundTripsEveryDtypeBitExactly) {
   SafetensorsWriter w;
   w.add("mask", {4}, std::span<const bool>(mask, 4));
   const auto f = SafetensorsFile::from_bytes(w.to_bytes());
-  EXPECT_EQ(f.entry("mask").dtype, Dtype::BOOL);
+  EXPECT_EQ(f.entry("mask").dtype, Dtype::boolean);
   bool back[4] = {};
   f.read_into("mask", std::span<bool>(back, 4));
   EXPECT_TRUE(back[0] && !back[1] && !back[2] && back[3]);
@@ -196,11 +196,11 @@ TEST(Safetensors, LayoutIsSortedByAlignmentThenNameAndAligned) {
 TEST(Safetensors, TypedConversionOnReadAndWrite) {
   const std::vector<float> x = {1.0f, 0.1f, -65520.0f, 3.14159265f, 1e-8f};
   SafetensorsWriter w;
-  w.add("as_f16", {5}, x, Dtype::F16);
-  w.add("as_bf16", {5}, x, Dtype::BF16);
-  w.add("as_f64", {5}, x, Dtype::F64);
-  w.add("count", {}, std::vector<float>{42.0f}, Dtype::I64);
-  EXPECT_THROW(w.add("bad", {1}, std::vector<float>{0.5f}, Dtype::I64), ValueError);
+  w.add("as_f16", {5}, x, Dtype::f16);
+  w.add("as_bf16", {5}, x, Dtype::bf16);
+  w.add("as_f64", {5}, x, Dtype::f64);
+  w.add("count", {}, std::vector<float>{42.0f}, Dtype::i64);
+  EXPECT_THROW(w.add("bad", {1}, std::vector<float>{0.5f}, Dtype::i64), ValueError);
   EXPECT_FALSE(w.contains("bad"));
   const auto f = SafetensorsFile::from_bytes(w.to_bytes());
   const auto h = f.read_as<float>("as_f16");
@@ -212,7 +212,7 @@ TEST(Safetensors, TypedConversionOnReadAndWrite) {
   EXPECT_TRUE(std::isinf(h[2]) && h[2] < 0);
   EXPECT_EQ(f.read_as<float>("as_f64"), x);
   EXPECT_EQ(f.read_as<double>("as_f64")[1], static_cast<double>(0.1f));
-  EXPECT_EQ(f.entry("count").dtype, Dtype::I64);
+  EXPECT_EQ(f.entry("count").dtype, Dtype::i64);
   EXPECT_EQ(f.read_as<std::int64_t>("count"), std::vector<std::int64_t>{42});
   EXPECT_EQ(f.read_as<std::int32_t>("count"), std::vector<std::int32_t>{42});
   // F16 stored, read as an integer: 0.1 is not an integer.
@@ -247,17 +247,17 @@ TEST(SafetensorsWriter, RejectsBadEntriesWithoutChangingState) {
   EXPECT_THROW(w.add("__metadata__", {1}, std::vector<float>{1}), ValueError);  // reserved
   EXPECT_THROW(w.add("y", {3}, std::vector<float>{1, 2}), ShapeError);          // count
   EXPECT_THROW(w.add("y", {-1, 2}, std::vector<float>{1, 2}), ValueError);      // negative
-  EXPECT_THROW(w.add("y", Dtype::F32, {3}, std::span<const std::byte>(to_bytes("12345678"))), ShapeError);
+  EXPECT_THROW(w.add("y", Dtype::f32, {3}, std::span<const std::byte>(to_bytes("12345678"))), ShapeError);
   EXPECT_THROW(w.add("\xff\xfe", {1}, std::vector<float>{1}), ValueError);      // not UTF-8
   EXPECT_THROW(w.set_metadata("k", "\xc3"), ValueError);
   EXPECT_EQ(w.size(), 1u);
   EXPECT_TRUE(w.metadata().empty());
   // A shape whose byte count overflows 64 bits.
-  EXPECT_THROW(w.add("huge", Dtype::F64, {1ll << 40, 1ll << 40}, std::span<const std::byte>()), ShapeError);
+  EXPECT_THROW(w.add("huge", Dtype::f64, {1ll << 40, 1ll << 40}, std::span<const std::byte>()), ShapeError);
   EXPECT_THROW(w.add("huge", {1ll << 40, 1ll << 40}, std::vector<float>{}), ShapeError);
   // Empty, but its non-zero sizes overflow int64: refused as the reader refuses it.
   EXPECT_TRUE(fec::testing::throws_with<ShapeError>(
-      [&] { w.add("empty_huge", Dtype::F32, {1ll << 62, 2, 0}, std::span<const std::byte>()); },
+      [&] { w.add("empty_huge", Dtype::f32, {1ll << 62, 2, 0}, std::span<const std::byte>()); },
       {"SafetensorsWriter::add()", "'empty_huge'", "overflows a 64-bit element count"}));
   EXPECT_THROW(w.add_view("empty_huge", {0, 1ll << 62, 4}, std::vector<float>{}), ShapeError);
   EXPECT_THROW(w.add("neg", {2, -1}, std::vector<float>{}), ValueError);

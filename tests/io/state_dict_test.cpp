@@ -51,7 +51,7 @@ TEST(StateDictFile, RoundTripIsExactWithPyTorchNamesAndMetadata) {
   EXPECT_EQ(file.names(), (std::vector<std::string>{"bn.bias", "bn.num_batches_tracked", "bn.running_mean",
                                                     "bn.running_var", "bn.weight", "fc1.bias", "fc1.weight",
                                                     "fc2.bias", "fc2.weight"}));
-  EXPECT_EQ(file.entry("fc1.weight").dtype, Dtype::F32);
+  EXPECT_EQ(file.entry("fc1.weight").dtype, Dtype::f32);
   EXPECT_EQ(file.metadata().at("format"), "pt");
 
   Generator other(99);
@@ -68,8 +68,8 @@ TEST(StateDictFile, StoredDtypeIsConvertedOnLoad) {
   TempDir dir;
   const auto path = dir / "net64.safetensors";
   const Net<float> a = trained_net<float>(2);
-  save_state_dict<float>(path, a, {}, Dtype::F64);  // float -> double is exact, and back
-  EXPECT_EQ(SafetensorsFile::open(path).entry("fc2.weight").dtype, Dtype::F64);
+  save_state_dict<float>(path, a, {}, Dtype::f64);  // float -> double is exact, and back
+  EXPECT_EQ(SafetensorsFile::open(path).entry("fc2.weight").dtype, Dtype::f64);
   Generator g(5);
   Net<double> wide(g);
   load_state_dict<double>(path, wide);

@@ -63,9 +63,9 @@ TEST(KitchenDataset, SaveLoadIsExact) {
   const auto f = fec::io::SafetensorsFile::open(dir / "episode_00000.safetensors");
   const std::int64_t n = static_cast<std::int64_t>(eps[0].states.size());
   EXPECT_EQ(f.entry("frames").shape, (std::vector<std::int64_t>{n, 32, 32, 3}));
-  EXPECT_EQ(f.entry("frames").dtype, fec::io::Dtype::U8);
+  EXPECT_EQ(f.entry("frames").dtype, fec::io::Dtype::u8);
   EXPECT_EQ(f.entry("actions").shape, (std::vector<std::int64_t>{n - 1, 7}));
-  EXPECT_EQ(f.entry("actions").dtype, fec::io::Dtype::F64);
+  EXPECT_EQ(f.entry("actions").dtype, fec::io::Dtype::f64);
   EXPECT_EQ(f.entry("blocks").shape, (std::vector<std::int64_t>{n, 3, 5}));
   EXPECT_EQ(f.entry("success").shape, (std::vector<std::int64_t>{n}));
   EXPECT_EQ(f.metadata().at("task"), "push_into_drawer");

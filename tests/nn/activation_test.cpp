@@ -23,7 +23,7 @@ TEST(Activations, MatchTorch) {
   check(f, "relu", nn::ReLU<float>());
   check(f, "silu", nn::SiLU<float>());
   check(f, "gelu", nn::GELU<float>());
-  check(f, "gelu_tanh", nn::GELU<float>({.approximate = GeluApproximation::Tanh}));
+  check(f, "gelu_tanh", nn::GELU<float>({.approximate = GeluApproximation::tanh}));
   check(f, "tanh", nn::Tanh<float>());
   check(f, "mish", nn::Mish<float>());
   check(f, "leaky_relu", nn::LeakyReLU<float>({.negative_slope = 0.2}));
@@ -46,7 +46,7 @@ TEST(Activations, Gradcheck) {
   gradcheck_module(nn::ReLU<double>());
   gradcheck_module(nn::SiLU<double>());
   gradcheck_module(nn::GELU<double>());
-  gradcheck_module(nn::GELU<double>({.approximate = GeluApproximation::Tanh}));
+  gradcheck_module(nn::GELU<double>({.approximate = GeluApproximation::tanh}));
   gradcheck_module(nn::Tanh<double>());
   gradcheck_module(nn::Mish<double>());
   gradcheck_module(nn::LeakyReLU<double>({.negative_slope = 0.1}));

@@ -175,8 +175,8 @@ void expect_row_blocked_matches_materialized(double tol) {
     };
     for (const auto& [name, opt] : opts) {
       SCOPED_TRACE(name + ", L = " + std::to_string(c.l) + ", S = " + std::to_string(c.s));
-      const auto blocked = sdpa_run(qkvg, opt, AttentionPath::RowBlocked);
-      const auto full = sdpa_run(qkvg, opt, AttentionPath::Materialized);
+      const auto blocked = sdpa_run(qkvg, opt, AttentionPath::row_blocked);
+      const auto full = sdpa_run(qkvg, opt, AttentionPath::materialized);
       EXPECT_TRUE(all_close_to(blocked, full, tol));
       if constexpr (std::is_same_v<T, float>) {  // both as close to a double reference
         std::vector<Tensor<double>> qkvg_d;
@@ -185,7 +185,7 @@ void expect_row_blocked_matches_materialized(double tol) {
         if (opt.mask) mask_d = AttentionMask<double>::additive(to_double(opt.mask->bias()));
         const auto exact = sdpa_run<double>(
             qkvg_d, {.mask = opt.mask ? &mask_d : nullptr, .is_causal = opt.is_causal, .scale = opt.scale},
-            AttentionPath::Materialized);
+            AttentionPath::materialized);
         for (std::size_t i = 0; i < exact.size(); ++i) {
           EXPECT_LE(norm_error(blocked[i], exact[i]), 1e-6) << "tensor " << i;  // measured <= 4.1e-7
           EXPECT_LE(norm_error(full[i], exact[i]), 1e-6) << "tensor " << i;     // measured <= 4.5e-7
@@ -212,18 +212,18 @@ TEST(ScaledDotProductAttention, RowBlockedMatchesMaterializedInFloat) {
 // The default path: materialised while a slice takes <= 4 MiB and the call <= 64 MiB.
 TEST(ScaledDotProductAttention, AutoPicksThePathBySize) {
   using fec::detail::attention_materializes;
-  EXPECT_TRUE(attention_materializes<float>(AttentionPath::Auto, 64, 64, 64));
-  EXPECT_TRUE(attention_materializes<float>(AttentionPath::Auto, 16, 1024, 1024));  // 4 MiB each, 64 in all
-  EXPECT_FALSE(attention_materializes<float>(AttentionPath::Auto, 17, 1024, 1024));
-  EXPECT_FALSE(attention_materializes<float>(AttentionPath::Auto, 1, 1024, 1025));
-  EXPECT_FALSE(attention_materializes<double>(AttentionPath::Auto, 1, 1024, 1024));
-  EXPECT_FALSE(attention_materializes<float>(AttentionPath::Auto, 1, 4096, 4096));
-  EXPECT_FALSE(attention_materializes<float>(AttentionPath::RowBlocked, 1, 4, 4));
-  EXPECT_TRUE(attention_materializes<float>(AttentionPath::Materialized, 1, 4096, 4096));
+  EXPECT_TRUE(attention_materializes<float>(AttentionPath::automatic, 64, 64, 64));
+  EXPECT_TRUE(attention_materializes<float>(AttentionPath::automatic, 16, 1024, 1024));  // 4 MiB each, 64 in all
+  EXPECT_FALSE(attention_materializes<float>(AttentionPath::automatic, 17, 1024, 1024));
+  EXPECT_FALSE(attention_materializes<float>(AttentionPath::automatic, 1, 1024, 1025));
+  EXPECT_FALSE(attention_materializes<double>(AttentionPath::automatic, 1, 1024, 1024));
+  EXPECT_FALSE(attention_materializes<float>(AttentionPath::automatic, 1, 4096, 4096));
+  EXPECT_FALSE(attention_materializes<float>(AttentionPath::row_blocked, 1, 4, 4));
+  EXPECT_TRUE(attention_materializes<float>(AttentionPath::materialized, 1, 4096, 4096));
   Generator gen(33);
   const Var<float> q(randn<float>({2, 5, 4}, gen)), k(randn<float>({2, 7, 4}, gen)), v(randn<float>({2, 7, 3}, gen));
   EXPECT_TRUE(bitwise_equal(scaled_dot_product_attention(q, k, v).value(),
-                            scaled_dot_product_attention(q, k, v, {.path = AttentionPath::Materialized}).value()));
+                            scaled_dot_product_attention(q, k, v, {.path = AttentionPath::materialized}).value()));
 }
 
 TEST(ScaledDotProductAttention, RowBlockedGradcheck) {
@@ -237,8 +237,8 @@ TEST(ScaledDotProductAttention, RowBlockedGradcheck) {
   ASSERT_LT(kernels::rows_per_attention_block<double>(g), 70);
   const auto mask = AttentionMask<double>::additive(randn<double>({70, 1100}, gen));
   for (const AttentionOptions<double>& opt :
-       {AttentionOptions<double>{.mask = &mask, .path = AttentionPath::RowBlocked},
-        AttentionOptions<double>{.is_causal = true, .scale = 0.9, .path = AttentionPath::RowBlocked}}) {
+       {AttentionOptions<double>{.mask = &mask, .path = AttentionPath::row_blocked},
+        AttentionOptions<double>{.is_causal = true, .scale = 0.9, .path = AttentionPath::row_blocked}}) {
     EXPECT_TRUE(gradcheck(
         [&opt](const std::vector<Var<double>>& x) { return scaled_dot_product_attention(x[0], x[1], x[2], opt); },
         {q, k, v}));
@@ -253,9 +253,9 @@ TEST(ScaledDotProductAttention, RowBlockedBackwardUsesTheMaskOfTheForward) {
                                             randn<double>({2, 11, 2}, gen), randn<double>({2, 9, 2}, gen)};
   Tensor<double> bias = randn<double>({9, 11}, gen);
   const auto mask = AttentionMask<double>::additive(bias);  // shares bias's storage
-  const auto expected = sdpa_run(qkvg, {.mask = &mask}, AttentionPath::Materialized);
+  const auto expected = sdpa_run(qkvg, {.mask = &mask}, AttentionPath::materialized);
   const Var<double> q = param(qkvg[0].clone()), k = param(qkvg[1].clone()), v = param(qkvg[2].clone());
-  const Var<double> y = scaled_dot_product_attention(q, k, v, {.mask = &mask, .path = AttentionPath::RowBlocked});
+  const Var<double> y = scaled_dot_product_attention(q, k, v, {.mask = &mask, .path = AttentionPath::row_blocked});
   bias.fill_(3.0);
   y.backward(qkvg[3]);
   EXPECT_TRUE(all_close_to<double>({y.value(), q.grad(), k.grad(), v.grad()}, expected, 1e-12));
@@ -473,6 +473,32 @@ TEST(MultiheadAttention, BadInputThrows) {
       {"MultiheadAttention", "kdim=-1"}));
 }
 
+// The figure: peak live bytes of forward + backward at L = S = 4096 (B = 1, one
+// head, E = 64, float), above q, k, v and the output gradient, from the allocator's counter.
+// The materialised path keeps the [L, S] probabilities (64 MiB) and a dS buffer of the same
+// size; the row-blocked one keeps the log-sum-exp and one score block per worker.
+TEST(Attention, RowBlockedPeakMemoryAtL4096) {
+  Generator gen(41);
+  const index_t l = 4096, e = 64;
+  const std::vector<Tensor<float>> qkvg = {randn<float>({1, l, e}, gen), randn<float>({1, l, e}, gen),
+                                           randn<float>({1, l, e}, gen), randn<float>({1, l, e}, gen)};
+  std::size_t peak[2] = {0, 0};
+  const AttentionPath paths[2] = {AttentionPath::materialized, AttentionPath::row_blocked};
+  for (int i = 0; i < 2; ++i) {
+    const Var<float> q = param(qkvg[0].clone()), k = param(qkvg[1].clone()), v = param(qkvg[2].clone());
+    reset_peak_memory();
+    const std::size_t before = memory_stats().live_bytes;
+    const Var<float> y = scaled_dot_product_attention(q, k, v, {.path = paths[i]});
+    y.backward(qkvg[3]);
+    peak[i] = memory_stats().peak_bytes - before;
+  }
+  std::printf("scaled_dot_product_attention, L = S = 4096, E = 64, float: peak live bytes of forward + backward "
+              "materialized %.1f MiB, row_blocked %.1f MiB\n",
+              double(peak[0]) / (1 << 20), double(peak[1]) / (1 << 20));
+  EXPECT_GE(peak[0], std::size_t{128} << 20);  // both [L, S] buffers
+  EXPECT_LE(peak[1], std::size_t{16} << 20);
+}
+
 TEST(Attention, ResultsDoNotDependOnTheThreadCount) {
   FEC_SKIP_WITHOUT_TWO_THREADS();
   Generator gen(10);
@@ -483,7 +509,7 @@ TEST(Attention, ResultsDoNotDependOnTheThreadCount) {
     ks[ks.size() - 2] = qs.size() == 4 ? 40 : 700;
     const Tensor<float> q = randn<float>(qs, gen), k = randn<float>(ks, gen), v = randn<float>(ks, gen),
                         g = randn<float>(qs, gen);
-    for (AttentionPath path : {AttentionPath::Materialized, AttentionPath::RowBlocked}) {
+    for (AttentionPath path : {AttentionPath::materialized, AttentionPath::row_blocked}) {
       auto run = [&] { return sdpa_run<float>({q, k, v, g}, {.is_causal = true}, path); };
       const auto one = testing::with_threads(1, run), two = testing::with_threads(2, run);
       for (std::size_t i = 0; i < one.size(); ++i)

@@ -271,9 +271,8 @@ std::vector<Tensor<T>> conv_grads(const Tensor<T>& x, const Tensor<T>& w, const 
 // workspace stays under the limit, and the gradients equal the one-block ones up to the
 // order of their sums (1e-12 relative in double). conv_transpose2d's forward (this
 // backward-data) and its own gradients too.
-// NOTE: core/allocator.hpp has no live/peak counters on this branch yet; the bound is
-// asserted on conv_backward_plan(), which sizes every buffer conv_backward allocates.
-// Once the counters land, assert peak_bytes - (inputs + outputs) <= the plan here too.
+// The bound is asserted on conv_backward_plan(), which sizes every buffer conv_backward
+// allocates, and on the allocator's peak counter around the two runs.
 TEST(ConvBackward, LargePlaneWorkspaceStaysUnderTheLimitAndGradientsMatch) {
   Generator gen(21);
   const Tensor<double> x = fec::randn<double>({2, 8, 6, 40, 40}, gen), w = fec::randn<double>({4, 8, 3, 3, 3}, gen);
@@ -294,16 +293,28 @@ TEST(ConvBackward, LargePlaneWorkspaceStaysUnderTheLimitAndGradientsMatch) {
   EXPECT_EQ(plan.partial_bytes, std::size_t{4 * 8 * 27} * sizeof(double));
 
   std::vector<Tensor<double>> one, blocked;
+  std::size_t peak_one = 0, peak_blocked = 0;  // peak live bytes above what lived before
   {
     const WorkspaceLimit big(whole.column_bytes + whole.partial_bytes);
+    fec::reset_peak_memory();
+    const std::size_t before = fec::memory_stats().live_bytes;
     one = conv_grads(x, w, b, gy, conv);
+    peak_one = fec::memory_stats().peak_bytes - before;
   }
   {
     const WorkspaceLimit small(limit);
+    fec::reset_peak_memory();
+    const std::size_t before = fec::memory_stats().live_bytes;
     blocked = conv_grads(x, w, b, gy, conv);
+    peak_blocked = fec::memory_stats().peak_bytes - before;
   }
   for (std::size_t i = 0; i < one.size(); ++i)
     EXPECT_TRUE(fec::testing::allclose(blocked[i], one[i], 1e-12, 1e-12)) << "tensor " << i;
+  // The whole-plane column buffer (a 16 MiB bucket) is gone; what is left is each worker's
+  // block under the 1 MiB limit.
+  std::printf("conv3d backward peak live bytes above the inputs: one block %zu, under a 1 MiB limit %zu\n",
+              peak_one, peak_blocked);
+  EXPECT_GE(peak_one, peak_blocked + 12 * limit);
 
   // conv_transpose2d: its forward is the backward-data pass, its weight gradient the
   // backward-weight pass (input and output gradient swapped).

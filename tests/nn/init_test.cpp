@@ -33,10 +33,10 @@ TEST(Init, FansAndGainsAreTorchs) {
   const auto [fi, fo] = nn::init::fan_in_and_fan_out(Tensor<float>::empty({16, 8, 3, 3}));
   EXPECT_EQ(fi, 8 * 9);
   EXPECT_EQ(fo, 16 * 9);
-  EXPECT_DOUBLE_EQ(nn::init::gain(Nonlinearity::Relu), std::sqrt(2.0));
-  EXPECT_DOUBLE_EQ(nn::init::gain(Nonlinearity::Tanh), 5.0 / 3.0);
-  EXPECT_DOUBLE_EQ(nn::init::gain(Nonlinearity::LeakyRelu, std::sqrt(5.0)), std::sqrt(2.0 / 6.0));
-  EXPECT_DOUBLE_EQ(nn::init::gain(Nonlinearity::Linear), 1.0);
+  EXPECT_DOUBLE_EQ(nn::init::gain(Nonlinearity::relu), std::sqrt(2.0));
+  EXPECT_DOUBLE_EQ(nn::init::gain(Nonlinearity::tanh), 5.0 / 3.0);
+  EXPECT_DOUBLE_EQ(nn::init::gain(Nonlinearity::leaky_relu, std::sqrt(5.0)), std::sqrt(2.0 / 6.0));
+  EXPECT_DOUBLE_EQ(nn::init::gain(Nonlinearity::linear), 1.0);
   EXPECT_THROW(nn::init::fan_in_and_fan_out(Tensor<float>::empty({5})), ShapeError);
 }
 
@@ -45,7 +45,7 @@ TEST(Init, FansAndGainsAreTorchs) {
 TEST(Init, KaimingUniformBoundAndVariance) {
   Generator gen(1);
   Tensor<double> w = Tensor<double>::empty({256, 128});
-  nn::init::kaiming_uniform_(w, gen, 0.0, FanMode::FanIn, Nonlinearity::Relu);
+  nn::init::kaiming_uniform_(w, gen, 0.0, FanMode::fan_in, Nonlinearity::relu);
   const double bound = std::sqrt(2.0) * std::sqrt(3.0 / 128);
   const Moments m = moments(w);
   EXPECT_LE(m.max_abs, bound);
@@ -53,14 +53,14 @@ TEST(Init, KaimingUniformBoundAndVariance) {
   EXPECT_NEAR(m.var, 2.0 / 128, 0.03 * 2.0 / 128);
   EXPECT_NEAR(m.mean, 0.0, 0.01 * bound);
   // fan_out mode: fan 256.
-  nn::init::kaiming_uniform_(w, gen, 0.0, FanMode::FanOut, Nonlinearity::Relu);
+  nn::init::kaiming_uniform_(w, gen, 0.0, FanMode::fan_out, Nonlinearity::relu);
   EXPECT_NEAR(moments(w).var, 2.0 / 256, 0.03 * 2.0 / 256);
 }
 
 TEST(Init, KaimingNormalVariance) {
   Generator gen(2);
   Tensor<double> w = Tensor<double>::empty({128, 32, 2, 2});  // fan_in 128
-  nn::init::kaiming_normal_(w, gen, 0.0, FanMode::FanIn, Nonlinearity::Relu);
+  nn::init::kaiming_normal_(w, gen, 0.0, FanMode::fan_in, Nonlinearity::relu);
   EXPECT_NEAR(moments(w).var, 2.0 / 128, 0.03 * 2.0 / 128);
 }
 

@@ -17,7 +17,7 @@ namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLis
 using fec::Generator;
 using fec::index_t;
 using fec::InterpolateMode;
-using fec::InterpolateParams;
+using fec::InterpolateFuncOptions;
 using fec::Shape;
 using fec::Tensor;
 using fec::Var;
@@ -36,7 +36,7 @@ constexpr double kRtol = 1e-5;
 // 1..13 outputs by size and 11 scale factors with and without recompute_scale_factor.
 TEST(InterpolateMaps, MatchTorchForManySizesAndScales) {
   const auto all = fec::testing::load_fixture<double>("nn/interpolate_maps.safetensors");
-  const std::vector<std::pair<std::string, InterpolateParams>> groups = {
+  const std::vector<std::pair<std::string, InterpolateFuncOptions>> groups = {
       {"nearest", {.mode = InterpolateMode::nearest}},
       {"nearest_exact", {.mode = InterpolateMode::nearest_exact}},
       {"linear", {.mode = InterpolateMode::linear, .align_corners = false}},
@@ -49,7 +49,7 @@ TEST(InterpolateMaps, MatchTorchForManySizesAndScales) {
     for (index_t c = 0; c < spec.shape()[0]; ++c) {
       const index_t in = static_cast<index_t>(spec.at({c, 0})), out = static_cast<index_t>(spec.at({c, 1}));
       const double scale = spec.at({c, 2});
-      InterpolateParams p = base;
+      InterpolateFuncOptions p = base;
       if (scale > 0) {
         p.scale_factor = {scale};
         p.recompute_scale_factor = spec.at({c, 3}) != 0;
@@ -70,7 +70,7 @@ TEST(InterpolateMaps, MatchTorchForManySizesAndScales) {
 
 struct InterpolateCase {
   const char* name;
-  InterpolateParams p;
+  InterpolateFuncOptions p;
 };
 
 TEST(InterpolateParity, MatchesTorch) {
@@ -153,7 +153,7 @@ TEST(Interpolate, NearestUpsampleIsInterpolateNearest) {
 TEST(InterpolateGradcheck, EveryMode) {
   Generator g(3);
   using M = InterpolateMode;
-  const std::vector<std::pair<InterpolateParams, Shape>> cases = {
+  const std::vector<std::pair<InterpolateFuncOptions, Shape>> cases = {
       {{.scale_factor = {1.5, 2.5}, .mode = M::nearest_exact}, {1, 2, 3, 2}},
       {{.size = {5}, .mode = M::nearest, .recompute_scale_factor = {}}, {2, 2, 3}},
       {{.scale_factor = {2.1, 1.01}, .mode = M::nearest}, {2, 3, 3, 2}},

@@ -148,7 +148,7 @@ TEST(PoolNdErrors, NameTheCallAndShapes) {
       {"max_pool1d(): kernel (3) with dilation (1) is larger than the padded input (2)"}));
   EXPECT_TRUE(throws_with<fec::ValueError>([] { nn::MaxPool1d<float>({.kernel = 2, .padding = 2}); },
                                            {"MaxPool1d: padding (2) must be at most half the kernel size (2)"}));
-  EXPECT_TRUE(throws_with<fec::ValueError>([] { nn::AvgPool3d<float>(fec::AvgPool3dParams{}); },
+  EXPECT_TRUE(throws_with<fec::ValueError>([] { nn::AvgPool3d<float>(fec::AvgPool3dFuncOptions{}); },
                                            {"AvgPool3d: kernel size must be given"}));
   EXPECT_TRUE(throws_with<fec::ValueError>([] { nn::AvgPool3d<float>({.kernel = 2, .divisor_override = 0}); },
                                            {"AvgPool3d: divisor_override must be non-zero"}));

@@ -23,7 +23,7 @@ using fec::testing::gradcheck;
 constexpr double kRtol = 1e-5;
 
 TEST(MaxPool2dParity, MatchesTorch) {
-  const std::vector<std::pair<const char*, fec::MaxPool2dParams>> cases = {
+  const std::vector<std::pair<const char*, fec::MaxPool2dFuncOptions>> cases = {
       {"k2", {.kernel = 2}},
       {"k3s2p1", {.kernel = 3, .stride = 2, .padding = 1}},
       {"ceil_dil", {.kernel = {3, 2}, .stride = {2, 1}, .padding = {1, 1}, .dilation = {1, 2}, .ceil_mode = true}}};
@@ -34,7 +34,7 @@ TEST(MaxPool2dParity, MatchesTorch) {
 }
 
 TEST(AvgPool2dParity, MatchesTorch) {
-  const std::vector<std::pair<const char*, fec::AvgPool2dParams>> cases = {
+  const std::vector<std::pair<const char*, fec::AvgPool2dFuncOptions>> cases = {
       {"k2", {.kernel = 2}},
       {"k3s2p1", {.kernel = 3, .stride = 2, .padding = 1}},
       {"k3s2p1_exclude_pad", {.kernel = 3, .stride = 2, .padding = 1, .count_include_pad = false}},
@@ -179,7 +179,7 @@ TEST(PoolErrors, NameTheCallAndShapes) {
                                 "max_pool2d(): kernel (3, 3) with dilation (1, 1) is larger than the padded input (1, 1)");
   expect_error<fec::ValueError>([] { nn::MaxPool2d<float>({.kernel = 3, .padding = 2}); },
                                 "MaxPool2d: padding (2, 2) must be at most half the kernel size (3, 3)");
-  expect_error<fec::ValueError>([] { nn::AvgPool2d<float>(fec::AvgPool2dParams{}); }, "AvgPool2d: kernel size must be given");
+  expect_error<fec::ValueError>([] { nn::AvgPool2d<float>(fec::AvgPool2dFuncOptions{}); }, "AvgPool2d: kernel size must be given");
   expect_error<fec::ValueError>([] { nn::AvgPool2d<float>({.kernel = 2, .divisor_override = 0}); },
                                 "AvgPool2d: divisor_override must be non-zero");
   nn::AvgPool2d<float> ap({.kernel = 2});

@@ -24,7 +24,7 @@ using fec::testing::gradcheck;
 constexpr double kRtol = 1e-6;
 
 TEST(UpsampleParity, MatchesTorch) {
-  const std::vector<std::pair<const char*, fec::UpsampleParams>> cases = {
+  const std::vector<std::pair<const char*, fec::UpsampleFuncOptions>> cases = {
       {"4d_x2", {.scale_factor = {2}}},
       {"5d_hw", {.scale_factor = {1, 2, 2}}},
       {"5d_thw", {.scale_factor = {2}}},
@@ -83,7 +83,7 @@ TEST(UpsampleErrors, NameTheCallAndShapes) {
                                 "Upsample::forward(): expected rank-3, rank-4 or rank-5 input");
   expect_error<fec::ValueError>([&] { up(Var<float>(Tensor<float>::zeros({1, 1, 2, 2}))); },
                                 "Upsample::forward(): expected 1 or 2 scale factors for input [1, 1, 2, 2], got 3");
-  expect_error<fec::ValueError>([] { nn::Upsample<float>(fec::UpsampleParams{}); }, "Upsample: give exactly one of size and scale_factor");
+  expect_error<fec::ValueError>([] { nn::Upsample<float>(fec::UpsampleFuncOptions{}); }, "Upsample: give exactly one of size and scale_factor");
   expect_error<fec::ValueError>([] { nn::Upsample<float>({.size = {2}, .scale_factor = {2}}); },
                                 "Upsample: give exactly one of size and scale_factor");
   expect_error<fec::ValueError>([] { nn::Upsample<float>({.scale_factor = {-1}}); },

@@ -18,8 +18,8 @@ using fec::Var;
 TEST(Loss, MseReductions) {
   const Var<double> x(Tensor<double>::from({2, 2}, {1, 2, 3, 4})), y(Tensor<double>::from({2, 2}, {0, 2, 5, 4}));
   EXPECT_DOUBLE_EQ(fec::mse_loss(x, y).item(), (1.0 + 0 + 4 + 0) / 4);
-  EXPECT_DOUBLE_EQ(fec::mse_loss(x, y, Reduction::Sum).item(), 5.0);
-  EXPECT_EQ(fec::mse_loss(x, y, Reduction::None).value().to_vector(), (std::vector<double>{1, 0, 4, 0}));
+  EXPECT_DOUBLE_EQ(fec::mse_loss(x, y, Reduction::sum).item(), 5.0);
+  EXPECT_EQ(fec::mse_loss(x, y, Reduction::none).value().to_vector(), (std::vector<double>{1, 0, 4, 0}));
 }
 
 TEST(Loss, SmoothL1AtTheBetaBoundary) {
@@ -27,13 +27,13 @@ TEST(Loss, SmoothL1AtTheBetaBoundary) {
   // d = input - target: inside (0.25), exactly at +-beta, outside (2).
   Var<double> x = fec::param(Tensor<double>::from({4}, {0.25, 0.5, -0.5, 2.0}));
   const Var<double> t(Tensor<double>::zeros({4}));
-  const Var<double> l = fec::smooth_l1_loss(x, t, Reduction::None, beta);
+  const Var<double> l = fec::smooth_l1_loss(x, t, Reduction::none, beta);
   EXPECT_EQ(l.value().to_vector(), (std::vector<double>{0.5 * 0.0625 / beta, 0.25, 0.25, 2.0 - 0.25}));
   fec::sum(l).backward();
   // The derivative is continuous at |d| = beta (d / beta = sign(d) = +-1).
   EXPECT_EQ(x.grad().to_vector(), (std::vector<double>{0.5, 1.0, -1.0, 1.0}));
   // beta = 0 is the L1 loss.
-  EXPECT_DOUBLE_EQ(fec::smooth_l1_loss(Var<double>(x.value()), t, Reduction::Sum, 0.0).item(), 3.25);
+  EXPECT_DOUBLE_EQ(fec::smooth_l1_loss(Var<double>(x.value()), t, Reduction::sum, 0.0).item(), 3.25);
 }
 
 TEST(Loss, BceWithLogitsLargeLogitsStayFiniteAndMatchLog1p) {
@@ -44,7 +44,7 @@ TEST(Loss, BceWithLogitsLargeLogitsStayFiniteAndMatchLog1p) {
     auto check = [&]<class T>(T) {
       Var<T> x = fec::param(Tensor<double>::from({6}, logits).to<T>());
       const Var<T> y(Tensor<double>::from({6}, targets).to<T>());
-      const Var<T> l = fec::binary_cross_entropy_with_logits(x, y, Reduction::None);
+      const Var<T> l = fec::binary_cross_entropy_with_logits(x, y, Reduction::none);
       for (int i = 0; i < 6; ++i) {
         const double xi = logits[i], yi = targets[i];
         const double want = std::max(xi, 0.0) - xi * yi + std::log1p(std::exp(-std::abs(xi)));
@@ -64,7 +64,7 @@ TEST(Loss, BceWithLogitsPosWeight) {
   // -[p y log s(x) + (1 - y) log(1 - s(x))] with p broadcast over rows.
   const Var<double> x(Tensor<double>::from({2, 2}, {0.5, -1, 2, 0})), y(Tensor<double>::from({2, 2}, {1, 0, 0.5, 1}));
   const Var<double> p(Tensor<double>::from({2}, {3, 0.5}));
-  const auto l = fec::binary_cross_entropy_with_logits(x, y, Reduction::None, &p).value();
+  const auto l = fec::binary_cross_entropy_with_logits(x, y, Reduction::none, &p).value();
   for (int i = 0; i < 4; ++i) {
     const double xi = x.value()[i], yi = y.value()[i], pi = p.value()[i % 2];
     const double s = 1 / (1 + std::exp(-xi));
@@ -77,8 +77,8 @@ TEST(Loss, GaussianNllPerRowVarianceInBothSpellings) {
   const Var<double> x(Tensor<double>::from({3, 3}, {1, 2, 3, 4, 5, 6, 7, 8, 9}));
   const Var<double> t(Tensor<double>::zeros({3, 3}));
   const Var<double> v(Tensor<double>::from({3}, {0.5, 1, 2}));
-  const auto row = fec::gaussian_nll_loss(x, t, v, true, 1e-6, Reduction::None).value();
-  const auto col = fec::gaussian_nll_loss(x, t, fec::reshape(v, {3, 1}), true, 1e-6, Reduction::None).value();
+  const auto row = fec::gaussian_nll_loss(x, t, v, true, 1e-6, Reduction::none).value();
+  const auto col = fec::gaussian_nll_loss(x, t, fec::reshape(v, {3, 1}), true, 1e-6, Reduction::none).value();
   ASSERT_EQ(row.shape(), (fec::Shape{3, 3}));
   for (fec::index_t r = 0; r < 3; ++r)
     for (fec::index_t c = 0; c < 3; ++c) {
@@ -93,7 +93,7 @@ TEST(Loss, GaussianNllClampsVarianceAtEpsButKeepsItsGradient) {
   const double eps = 1e-3;
   const Var<double> x(Tensor<double>::from({2}, {0.1, 0.2})), t(Tensor<double>::zeros({2}));
   Var<double> v = fec::param(Tensor<double>::from({2}, {0.0, 1.0}));
-  const Var<double> l = fec::gaussian_nll_loss(x, t, v, false, eps, Reduction::Sum);
+  const Var<double> l = fec::gaussian_nll_loss(x, t, v, false, eps, Reduction::sum);
   EXPECT_NEAR(l.item(), 0.5 * (std::log(eps) + 0.01 / eps) + 0.5 * (0.0 + 0.04), 1e-12);
   l.backward();
   // d/dv 0.5 (log v + d^2 / v) evaluated at the clamped value flows to v (torch's rule).
@@ -106,7 +106,7 @@ TEST(Loss, ArgumentErrors) {
   const Var<double> a(Tensor<double>::zeros({2, 3})), b(Tensor<double>::zeros({3, 2}));
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::mse_loss(a, b); }, {"mse_loss()", "[2, 3]", "[3, 2]"}));
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::smooth_l1_loss(a, b); }, {"smooth_l1_loss()", "[2, 3]", "[3, 2]"}));
-  EXPECT_TRUE(throws_with<fec::ValueError>([&] { fec::smooth_l1_loss(a, a, Reduction::Mean, -1.0); },
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { fec::smooth_l1_loss(a, a, Reduction::mean, -1.0); },
                                            {"smooth_l1_loss()", "beta", "-1"}));
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { fec::binary_cross_entropy_with_logits(a, b); },
                                            {"binary_cross_entropy_with_logits()", "[2, 3]", "[3, 2]"}));

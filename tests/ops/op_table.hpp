@@ -171,7 +171,7 @@ inline std::vector<OpCase> build_op_cases() {
   row("mish", "mish", {{{3, 4}, R}}, [](const Xs& x) { return mish(x[0]); });
   row("gelu_exact", "gelu", {{{3, 4}, R}}, [](const Xs& x) { return gelu(x[0]); });
   row("gelu_tanh", "gelu", {{{3, 4}, R}},
-      [](const Xs& x) { return gelu(x[0], GeluApproximation::Tanh); });
+      [](const Xs& x) { return gelu(x[0], GeluApproximation::tanh); });
 
   // Softmax families: last dim, a middle dim (inner stride > 1), negative dims.
   row("softmax_last", "softmax", {{{3, 4}, R}}, [](const Xs& x) { return softmax(x[0], 1); });
@@ -246,29 +246,29 @@ inline std::vector<OpCase> build_op_cases() {
   // and shared (per-row) variance in both of torch's spellings, [N, 1] and [N].
   row("mse_mean", "mse_loss", {{{4, 3}, R}, {{4, 3}, R}}, [](const Xs& x) { return mse_loss(x[0], x[1]); });
   row("mse_sum", "mse_loss", {{{4, 3}, R}, {{4, 3}, R}},
-      [](const Xs& x) { return mse_loss(x[0], x[1], Reduction::Sum); });
+      [](const Xs& x) { return mse_loss(x[0], x[1], Reduction::sum); });
   row("mse_none", "mse_loss", {{{4, 3}, R}, {{4, 3}, R}},
-      [](const Xs& x) { return mse_loss(x[0], x[1], Reduction::None); });
+      [](const Xs& x) { return mse_loss(x[0], x[1], Reduction::none); });
   row("smooth_l1_mean", "smooth_l1_loss", {{{4, 3}, R}, {{4, 3}, R}},
       [](const Xs& x) { return smooth_l1_loss(x[0], x[1]); });
   row("smooth_l1_beta_0_5_sum", "smooth_l1_loss", {{{4, 3}, R}, {{4, 3}, R}},
-      [](const Xs& x) { return smooth_l1_loss(x[0], x[1], Reduction::Sum, 0.5); });
+      [](const Xs& x) { return smooth_l1_loss(x[0], x[1], Reduction::sum, 0.5); });
   row("smooth_l1_beta_2_none", "smooth_l1_loss", {{{4, 3}, R}, {{4, 3}, R}},
-      [](const Xs& x) { return smooth_l1_loss(x[0], x[1], Reduction::None, 2.0); });
+      [](const Xs& x) { return smooth_l1_loss(x[0], x[1], Reduction::none, 2.0); });
   row("bce_logits_mean", "binary_cross_entropy_with_logits", {{{4, 3}, R}, {{4, 3}, U}},
       [](const Xs& x) { return binary_cross_entropy_with_logits(x[0], x[1]); });
   row("bce_logits_pos_weight", "binary_cross_entropy_with_logits", {{{4, 3}, R}, {{4, 3}, U}, {{3}, P}},
-      [](const Xs& x) { return binary_cross_entropy_with_logits(x[0], x[1], Reduction::Mean, &x[2]); });
+      [](const Xs& x) { return binary_cross_entropy_with_logits(x[0], x[1], Reduction::mean, &x[2]); });
   row("bce_logits_none", "binary_cross_entropy_with_logits", {{{4, 3}, R}, {{4, 3}, U}},
-      [](const Xs& x) { return binary_cross_entropy_with_logits(x[0], x[1], Reduction::None); });
+      [](const Xs& x) { return binary_cross_entropy_with_logits(x[0], x[1], Reduction::none); });
   row("gaussian_nll_mean", "gaussian_nll_loss", {{{4, 3}, R}, {{4, 3}, R}, {{4, 3}, P}},
       [](const Xs& x) { return gaussian_nll_loss(x[0], x[1], x[2]); });
   row("gaussian_nll_full_sum", "gaussian_nll_loss", {{{4, 3}, R}, {{4, 3}, R}, {{4, 3}, P}},
-      [](const Xs& x) { return gaussian_nll_loss(x[0], x[1], x[2], true, 1e-6, Reduction::Sum); });
+      [](const Xs& x) { return gaussian_nll_loss(x[0], x[1], x[2], true, 1e-6, Reduction::sum); });
   row("gaussian_nll_row_var_4x1", "gaussian_nll_loss", {{{4, 3}, R}, {{4, 3}, R}, {{4, 1}, P}},
       [](const Xs& x) { return gaussian_nll_loss(x[0], x[1], x[2], true); });
   row("gaussian_nll_row_var_4", "gaussian_nll_loss", {{{4, 3}, R}, {{4, 3}, R}, {{4}, P}},
-      [](const Xs& x) { return gaussian_nll_loss(x[0], x[1], x[2], false, 1e-6, Reduction::None); });
+      [](const Xs& x) { return gaussian_nll_loss(x[0], x[1], x[2], false, 1e-6, Reduction::none); });
 
   // Issue 9's element-wise ops. minimum/maximum: distinct values, broadcasting, and exact
   // ties (grid values), where torch splits the gradient half and half. where: the

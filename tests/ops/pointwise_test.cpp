@@ -31,7 +31,7 @@ TEST(Pointwise, KnownValuesAtOne) {
   EXPECT_NEAR(at1(fec::silu<double>, 1.0), 0.7310585786300049, 1e-15);
   EXPECT_NEAR(at1(fec::softplus<double>, 1.0), std::log1p(std::numbers::e), 1e-15);
   // tanh form: 0.5 (1 + tanh(sqrt(2/pi) (1 + 0.044715))).
-  EXPECT_NEAR(fec::gelu(Var<double>(T1::scalar(1.0)), fec::GeluApproximation::Tanh).item(), 0.8411919906082768,
+  EXPECT_NEAR(fec::gelu(Var<double>(T1::scalar(1.0)), fec::GeluApproximation::tanh).item(), 0.8411919906082768,
               1e-15);
   const double e = std::numbers::e;
   EXPECT_NEAR(at1(fec::mish<double>, 1.0), (e * e + 2 * e) / (e * e + 2 * e + 2), 1e-15);
@@ -79,7 +79,7 @@ TEST(Pointwise, PyTorchGradientConventionsAtKinks) {
 TEST(Pointwise, StableAtExtremes) {
   const Var<float> x(Tensor<float>::from({4}, {-1000.f, -100.f, 100.f, 1000.f}));
   for (const auto& y : {fec::sigmoid(x), fec::softplus(x), fec::silu(x), fec::mish(x), fec::tanh(x), fec::gelu(x),
-                        fec::gelu(x, fec::GeluApproximation::Tanh)})
+                        fec::gelu(x, fec::GeluApproximation::tanh)})
     for (float v : y.value().span()) EXPECT_TRUE(std::isfinite(v)) << y.op_name();
   EXPECT_EQ(fec::sigmoid(x).value()[0], 0.f);
   EXPECT_EQ(fec::sigmoid(x).value()[3], 1.f);

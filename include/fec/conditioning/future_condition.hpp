@@ -21,18 +21,18 @@ namespace fec::conditioning {
 
 using fec::to_string;  // shapes; the overloads below add conditions and transforms
 
-enum class FutureCondition { NoFuture, GTFuture, GenFuture, WrongFuture };
+enum class FutureCondition { no_future, gt_future, gen_future, wrong_future };
 
 inline constexpr std::array<FutureCondition, 4> all_future_conditions{
-    FutureCondition::NoFuture, FutureCondition::GTFuture, FutureCondition::GenFuture, FutureCondition::WrongFuture};
+    FutureCondition::no_future, FutureCondition::gt_future, FutureCondition::gen_future, FutureCondition::wrong_future};
 
 /// "NoFuture", "GTFuture", "GenFuture", "WrongFuture" (the paper's column names).
 inline std::string_view to_string(FutureCondition c) {
   switch (c) {
-    case FutureCondition::NoFuture: return "NoFuture";
-    case FutureCondition::GTFuture: return "GTFuture";
-    case FutureCondition::GenFuture: return "GenFuture";
-    case FutureCondition::WrongFuture: return "WrongFuture";
+    case FutureCondition::no_future: return "NoFuture";
+    case FutureCondition::gt_future: return "GTFuture";
+    case FutureCondition::gen_future: return "GenFuture";
+    case FutureCondition::wrong_future: return "WrongFuture";
   }
   return "?";
 }

@@ -250,7 +250,7 @@ struct PoolAllocator {
 /// convolution columns). Each slot grows to the largest request seen on its thread and is then
 /// reused, so steady-state kernels allocate nothing and do not race other threads for cached
 /// buffers. It is not tensor storage: memory_stats() does not count it.
-enum class ScratchSlot : std::size_t { GemmPacking, ConvColumns, Count };
+enum class ScratchSlot : std::size_t { gemm_packing, conv_columns, count };
 
 class ThreadScratch {
  public:
@@ -278,7 +278,7 @@ class ThreadScratch {
     void* data = nullptr;
     std::size_t capacity = 0;
   };
-  std::array<Block, static_cast<std::size_t>(ScratchSlot::Count)> blocks_{};
+  std::array<Block, static_cast<std::size_t>(ScratchSlot::count)> blocks_{};
 };
 
 /// `elements` values of T of this thread's scratch slot (64-byte aligned, contents undefined).

@@ -109,6 +109,9 @@ class Shape {
     for (; first != last; ++first) insert(dims_ + at++, static_cast<index_t>(*first));
     return dims_ + start;
   }
+  iterator insert(const_iterator pos, std::initializer_list<index_t> values) {
+    return insert(pos, values.begin(), values.end());
+  }
   iterator erase(const_iterator pos) { return erase(pos, pos + 1); }
   iterator erase(const_iterator first, const_iterator last) {
     const size_type a = static_cast<size_type>(first - dims_), b = static_cast<size_type>(last - dims_);

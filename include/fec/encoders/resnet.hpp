@@ -39,8 +39,8 @@ namespace detail {
 template <std::floating_point T>
 nn::Conv2d<T> kaiming_conv(index_t in, index_t out, index_t kernel, index_t stride, index_t padding, Generator& gen) {
   nn::Conv2d<T> conv({.in = in, .out = out, .kernel = kernel, .stride = stride, .padding = padding, .bias = false}, gen);
-  nn::init::kaiming_normal_(conv.weight().mutable_value(), gen, 0.0, nn::init::FanMode::FanOut,
-                            nn::init::Nonlinearity::Relu);
+  nn::init::kaiming_normal_(conv.weight().mutable_value(), gen, 0.0, nn::init::FanMode::fan_out,
+                            nn::init::Nonlinearity::relu);
   return conv;
 }
 

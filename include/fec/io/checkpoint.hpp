@@ -379,7 +379,7 @@ CheckpointContent<T> read_checkpoint(const std::filesystem::path& path, std::str
     const std::string_view n = e.name;
     if (n == step_entry) {
       has_step = true;
-      if (!expect(e, Dtype::I64, &scalar)) continue;
+      if (!expect(e, Dtype::i64, &scalar)) continue;
       const auto v = file.read_as<std::int64_t>(n);
       if (v[0] < 0) problems.push_back(fec::detail::concat_message("step: ", v[0], " is negative"));
       c.info.step = v[0];
@@ -405,7 +405,7 @@ CheckpointContent<T> read_checkpoint(const std::filesystem::path& path, std::str
       } else if (!known) {
         unexpected(fec::detail::concat_message("the metadata lists no ", what, " '", name, "'"));
       } else if (kind == sched_prefix) {
-        if (expect(e, Dtype::F64, nullptr)) c.schedulers[name].emplace(key, read_tensor(e, double{}));
+        if (expect(e, Dtype::f64, nullptr)) c.schedulers[name].emplace(key, read_tensor(e, double{}));
       } else if (expect(e, dtype_of<T>, nullptr)) {
         (kind == module_prefix ? c.modules[name] : c.optimizers[name]).emplace(key, read_tensor(e, T{}));
       }
@@ -427,13 +427,13 @@ CheckpointContent<T> read_checkpoint(const std::filesystem::path& path, std::str
       }
       rng_seen[name][static_cast<std::size_t>(f)] = true;
       Generator::Snapshot& snap = c.generators[name];
-      if (f == 0 && expect(e, Dtype::U64, &words)) {
+      if (f == 0 && expect(e, Dtype::u64, &words)) {
         file.read_into<std::uint64_t>(n, std::span<std::uint64_t>(snap.state));
         if (std::all_of(snap.state.begin(), snap.state.end(), [](std::uint64_t w) { return w == 0; }))
           problems.push_back(e.name + ": all four words are zero, which is not a xoshiro256** state");
-      } else if (f == 1 && expect(e, Dtype::BOOL, &scalar)) {
+      } else if (f == 1 && expect(e, Dtype::boolean, &scalar)) {
         file.read_into<bool>(n, std::span<bool>(&snap.has_spare_normal, 1));  // ParseError for a byte not 0/1
-      } else if (f == 2 && expect(e, Dtype::F64, &scalar)) {
+      } else if (f == 2 && expect(e, Dtype::f64, &scalar)) {
         file.read_into<double>(n, std::span<double>(&snap.spare_normal, 1));
       }
       continue;

@@ -38,12 +38,12 @@ static_assert(std::endian::native == std::endian::little,
               "little-endian host (add byte swapping before using it on a big-endian one)");
 
 /// Element type of a stored tensor. Order = the safetensors reference's alignment order.
-enum class Dtype : std::uint8_t { BOOL, U8, I8, I16, U16, F16, BF16, I32, U32, F32, F64, I64, U64 };
+enum class Dtype : std::uint8_t { boolean, u8, i8, i16, u16, f16, bf16, i32, u32, f32, f64, i64, u64 };
 
 /// Every dtype, in enumerator order.
 inline constexpr std::array<Dtype, 13> all_dtypes = {
-    Dtype::BOOL, Dtype::U8,  Dtype::I8,  Dtype::I16, Dtype::U16, Dtype::F16, Dtype::BF16,
-    Dtype::I32,  Dtype::U32, Dtype::F32, Dtype::F64, Dtype::I64, Dtype::U64};
+    Dtype::boolean, Dtype::u8,  Dtype::i8,  Dtype::i16, Dtype::u16, Dtype::f16, Dtype::bf16,
+    Dtype::i32,  Dtype::u32, Dtype::f32, Dtype::f64, Dtype::i64, Dtype::u64};
 
 /// The 16 bits of an IEEE binary16 value (safetensors "F16").
 struct Float16 {
@@ -60,19 +60,19 @@ struct BFloat16 {
 /// The name written in a safetensors header ("F32", "BF16", ...).
 constexpr std::string_view dtype_name(Dtype d) {
   switch (d) {
-    case Dtype::BOOL: return "BOOL";
-    case Dtype::U8: return "U8";
-    case Dtype::I8: return "I8";
-    case Dtype::I16: return "I16";
-    case Dtype::U16: return "U16";
-    case Dtype::F16: return "F16";
-    case Dtype::BF16: return "BF16";
-    case Dtype::I32: return "I32";
-    case Dtype::U32: return "U32";
-    case Dtype::F32: return "F32";
-    case Dtype::F64: return "F64";
-    case Dtype::I64: return "I64";
-    case Dtype::U64: return "U64";
+    case Dtype::boolean: return "BOOL";
+    case Dtype::u8: return "U8";
+    case Dtype::i8: return "I8";
+    case Dtype::i16: return "I16";
+    case Dtype::u16: return "U16";
+    case Dtype::f16: return "F16";
+    case Dtype::bf16: return "BF16";
+    case Dtype::i32: return "I32";
+    case Dtype::u32: return "U32";
+    case Dtype::f32: return "F32";
+    case Dtype::f64: return "F64";
+    case Dtype::i64: return "I64";
+    case Dtype::u64: return "U64";
   }
   return "?";
 }
@@ -80,26 +80,26 @@ constexpr std::string_view dtype_name(Dtype d) {
 /// Bytes per element.
 constexpr std::size_t dtype_size(Dtype d) {
   switch (d) {
-    case Dtype::BOOL:
-    case Dtype::U8:
-    case Dtype::I8: return 1;
-    case Dtype::I16:
-    case Dtype::U16:
-    case Dtype::F16:
-    case Dtype::BF16: return 2;
-    case Dtype::I32:
-    case Dtype::U32:
-    case Dtype::F32: return 4;
-    case Dtype::F64:
-    case Dtype::I64:
-    case Dtype::U64: return 8;
+    case Dtype::boolean:
+    case Dtype::u8:
+    case Dtype::i8: return 1;
+    case Dtype::i16:
+    case Dtype::u16:
+    case Dtype::f16:
+    case Dtype::bf16: return 2;
+    case Dtype::i32:
+    case Dtype::u32:
+    case Dtype::f32: return 4;
+    case Dtype::f64:
+    case Dtype::i64:
+    case Dtype::u64: return 8;
   }
   return 0;
 }
 
 /// True for F16, BF16, F32, F64.
 constexpr bool is_floating(Dtype d) {
-  return d == Dtype::F16 || d == Dtype::BF16 || d == Dtype::F32 || d == Dtype::F64;
+  return d == Dtype::f16 || d == Dtype::bf16 || d == Dtype::f32 || d == Dtype::f64;
 }
 
 /// The dtype named `name` (exact, case-sensitive, as the reference spells it), or nullopt.
@@ -115,19 +115,19 @@ constexpr bool is_valid(Dtype d) { return static_cast<std::size_t>(d) < all_dtyp
 namespace detail {
 
 template <class T> struct DtypeOf {};
-template <> struct DtypeOf<bool> { static constexpr Dtype value = Dtype::BOOL; };
-template <> struct DtypeOf<std::uint8_t> { static constexpr Dtype value = Dtype::U8; };
-template <> struct DtypeOf<std::int8_t> { static constexpr Dtype value = Dtype::I8; };
-template <> struct DtypeOf<std::int16_t> { static constexpr Dtype value = Dtype::I16; };
-template <> struct DtypeOf<std::uint16_t> { static constexpr Dtype value = Dtype::U16; };
-template <> struct DtypeOf<Float16> { static constexpr Dtype value = Dtype::F16; };
-template <> struct DtypeOf<BFloat16> { static constexpr Dtype value = Dtype::BF16; };
-template <> struct DtypeOf<std::int32_t> { static constexpr Dtype value = Dtype::I32; };
-template <> struct DtypeOf<std::uint32_t> { static constexpr Dtype value = Dtype::U32; };
-template <> struct DtypeOf<float> { static constexpr Dtype value = Dtype::F32; };
-template <> struct DtypeOf<double> { static constexpr Dtype value = Dtype::F64; };
-template <> struct DtypeOf<std::int64_t> { static constexpr Dtype value = Dtype::I64; };
-template <> struct DtypeOf<std::uint64_t> { static constexpr Dtype value = Dtype::U64; };
+template <> struct DtypeOf<bool> { static constexpr Dtype value = Dtype::boolean; };
+template <> struct DtypeOf<std::uint8_t> { static constexpr Dtype value = Dtype::u8; };
+template <> struct DtypeOf<std::int8_t> { static constexpr Dtype value = Dtype::i8; };
+template <> struct DtypeOf<std::int16_t> { static constexpr Dtype value = Dtype::i16; };
+template <> struct DtypeOf<std::uint16_t> { static constexpr Dtype value = Dtype::u16; };
+template <> struct DtypeOf<Float16> { static constexpr Dtype value = Dtype::f16; };
+template <> struct DtypeOf<BFloat16> { static constexpr Dtype value = Dtype::bf16; };
+template <> struct DtypeOf<std::int32_t> { static constexpr Dtype value = Dtype::i32; };
+template <> struct DtypeOf<std::uint32_t> { static constexpr Dtype value = Dtype::u32; };
+template <> struct DtypeOf<float> { static constexpr Dtype value = Dtype::f32; };
+template <> struct DtypeOf<double> { static constexpr Dtype value = Dtype::f64; };
+template <> struct DtypeOf<std::int64_t> { static constexpr Dtype value = Dtype::i64; };
+template <> struct DtypeOf<std::uint64_t> { static constexpr Dtype value = Dtype::u64; };
 
 }  // namespace detail
 
@@ -285,7 +285,7 @@ D convert_one(S s, std::size_t index, std::string_view context) {
     else return static_cast<D>(s);  // one correctly rounded conversion
   } else if constexpr (std::is_same_v<D, bool>) {
     const double v = as_double(s);
-    if (v != 0.0 && v != 1.0) fail_inexact(context, index, to_text(v), Dtype::BOOL);
+    if (v != 0.0 && v != 1.0) fail_inexact(context, index, to_text(v), Dtype::boolean);
     return v == 1.0;
   } else if constexpr (src_floating) {
     const double v = as_double(s);
@@ -301,19 +301,19 @@ D convert_one(S s, std::size_t index, std::string_view context) {
 template <class F>
 decltype(auto) visit_dtype(Dtype d, F&& f) {
   switch (d) {
-    case Dtype::BOOL: return f(bool{});
-    case Dtype::U8: return f(std::uint8_t{});
-    case Dtype::I8: return f(std::int8_t{});
-    case Dtype::I16: return f(std::int16_t{});
-    case Dtype::U16: return f(std::uint16_t{});
-    case Dtype::F16: return f(Float16{});
-    case Dtype::BF16: return f(BFloat16{});
-    case Dtype::I32: return f(std::int32_t{});
-    case Dtype::U32: return f(std::uint32_t{});
-    case Dtype::F32: return f(float{});
-    case Dtype::F64: return f(double{});
-    case Dtype::I64: return f(std::int64_t{});
-    case Dtype::U64: return f(std::uint64_t{});
+    case Dtype::boolean: return f(bool{});
+    case Dtype::u8: return f(std::uint8_t{});
+    case Dtype::i8: return f(std::int8_t{});
+    case Dtype::i16: return f(std::int16_t{});
+    case Dtype::u16: return f(std::uint16_t{});
+    case Dtype::f16: return f(Float16{});
+    case Dtype::bf16: return f(BFloat16{});
+    case Dtype::i32: return f(std::int32_t{});
+    case Dtype::u32: return f(std::uint32_t{});
+    case Dtype::f32: return f(float{});
+    case Dtype::f64: return f(double{});
+    case Dtype::i64: return f(std::int64_t{});
+    case Dtype::u64: return f(std::uint64_t{});
   }
   fail<ValueError>("visit_dtype(): invalid dtype value ", static_cast<int>(d));
 }
@@ -336,7 +336,7 @@ inline void check_bool_bytes(const std::byte* src, std::size_t count, std::strin
 inline void convert_elements(Dtype from, const std::byte* src, Dtype to, std::byte* dst,
                              std::size_t count, std::string_view context) {
   FEC_CHECK(is_valid(from) && is_valid(to), ValueError, context, ": invalid dtype value");
-  if (from == Dtype::BOOL) detail::check_bool_bytes(src, count, context);
+  if (from == Dtype::boolean) detail::check_bool_bytes(src, count, context);
   if (from == to) {
     if (count != 0) std::memcpy(dst, src, count * dtype_size(from));
     return;

@@ -67,7 +67,7 @@ inline constexpr std::uint64_t safetensors_max_header_size = 100'000'000;
 /// One tensor in a safetensors file.
 struct SafetensorsEntry {
   std::string name;
-  Dtype dtype = Dtype::F32;
+  Dtype dtype = Dtype::f32;
   Shape shape;
   std::uint64_t begin = 0;  ///< data_offsets[0], relative to the start of the data buffer
   std::uint64_t end = 0;    ///< data_offsets[1]
@@ -363,7 +363,7 @@ class SafetensorsFile {
     FEC_CHECK(out.size() == e.byte_size(), ShapeError, "SafetensorsFile::read_raw_into(): ",
               context(e), ": needs a buffer of ", e.byte_size(), " bytes, got ", out.size());
     read_at(data_start_ + e.begin, out.data(), out.size(), e);
-    if (e.dtype == Dtype::BOOL) detail::check_bool_bytes(out.data(), out.size(), context(e));
+    if (e.dtype == Dtype::boolean) detail::check_bool_bytes(out.data(), out.size(), context(e));
   }
   /// The stored bytes of `name`.
   std::vector<std::byte> read_raw(std::string_view name) const {
@@ -383,7 +383,7 @@ class SafetensorsFile {
               " elements for shape ", detail::shape_text(e.shape), ", got ", out.size());
     constexpr Dtype to = dtype_of<T>;
     auto* dst = reinterpret_cast<std::byte*>(out.data());
-    if (e.dtype == to && to != Dtype::BOOL) {
+    if (e.dtype == to && to != Dtype::boolean) {
       read_at(data_start_ + e.begin, dst, e.byte_size(), e);
       return;
     }
@@ -599,7 +599,7 @@ class SafetensorsWriter {
  private:
   struct Pending {
     std::string name;
-    Dtype dtype = Dtype::F32;
+    Dtype dtype = Dtype::f32;
     Shape shape;
     std::vector<std::byte> owned;
     std::span<const std::byte> view;

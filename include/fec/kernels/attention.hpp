@@ -75,7 +75,7 @@ inline constexpr std::size_t kAttentionBlockBytes = 256 * 1024;
 /// Fewest query rows per block (thinner GEMMs lose more than the cache saves).
 inline constexpr index_t kMinAttentionBlockRows = 32;
 
-/// AttentionPath::Auto materialises the probabilities while one slice's take at most
+/// AttentionPath::automatic materialises the probabilities while one slice's take at most
 /// kAttentionMaterializeSliceBytes (L * S * sizeof(T)) and the whole call's at most
 /// kAttentionMaterializeBytes, and row-blocks beyond. Measured on one core (process CPU
 /// time, float, E = 64, forward + backward): materialised is faster while a slice fits the

@@ -108,7 +108,7 @@ void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, 
   detail::for_each_batch_chunk(g.batch, detail::batch_chunks(g.batch), [&](index_t, index_t n0, index_t n1) {
     // The column block lives in this thread's scratch: reused across calls, no race for cached buffers.
     T* ws = direct ? nullptr
-                   : fec::detail::thread_scratch<T>(fec::detail::ScratchSlot::ConvColumns,
+                   : fec::detail::thread_scratch<T>(fec::detail::ScratchSlot::conv_columns,
                                                     static_cast<std::size_t>(g.in_channels * g.kernel_volume() * rb * OW));
     for (index_t n = n0; n < n1; ++n) {
       T* yn = y + n * ys;

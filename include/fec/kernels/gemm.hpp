@@ -64,7 +64,7 @@ void gebp_product(index_t m, index_t n, index_t k, T alpha, const T* a, index_t 
   Level3Blocking<T> blocking(n, m, k);
   // Per-thread packing buffers, grown once and reused (Eigen alone packs on the heap for
   // products over 128 KiB, on every call).
-  T* buffer = fec::detail::thread_scratch<T>(fec::detail::ScratchSlot::GemmPacking,
+  T* buffer = fec::detail::thread_scratch<T>(fec::detail::ScratchSlot::gemm_packing,
                                              blocking.size_a() + blocking.size_b() + 16);
   const std::size_t a_elems = (blocking.size_a() + 15) / 16 * 16;  // keep blockB 64-byte aligned
   blocking.set_buffers(buffer, buffer + a_elems);

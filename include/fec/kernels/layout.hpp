@@ -121,14 +121,14 @@ void index_add(Tensor<T>& into, index_t dim, const std::vector<index_t>& indices
 /// `get(x)` maps an element of `xs` to its tensor.
 template <std::floating_point T, class Range, class Get>
 Tensor<T> concat(const Range& xs, index_t dim, Get get) {
-  Shape shape = get(*xs.begin()).shape();
-  shape[dim] = 0;
-  for (const auto& x : xs) shape[dim] += get(x).shape()[dim];
+  const Shape& first = get(*xs.begin()).shape();
+  index_t total = 0, outer = 1, inner = 1;
+  for (const auto& x : xs) total += get(x).shape()[dim];
+  for (index_t d = 0; d < dim; ++d) outer *= first[d];
+  for (index_t d = dim + 1; d < static_cast<index_t>(first.size()); ++d) inner *= first[d];
+  Shape shape = first;
+  shape[dim] = total;
   Tensor<T> out = Tensor<T>::empty(shape);
-  index_t outer = 1, inner = 1;
-  for (index_t d = 0; d < dim; ++d) outer *= shape[d];
-  for (index_t d = dim + 1; d < static_cast<index_t>(shape.size()); ++d) inner *= shape[d];
-  const index_t total = shape[dim];
   for (index_t o = 0; o < outer; ++o) {
     index_t pos = 0;
     for (const auto& x : xs) {

@@ -58,7 +58,7 @@ class Identity : public detail::Activation<T, Identity<T>> {
 };
 
 struct GELUOptions {
-  GeluApproximation approximate = GeluApproximation::None;
+  GeluApproximation approximate = GeluApproximation::none;
 };
 
 template <std::floating_point T = float>

@@ -123,7 +123,7 @@ class ConvNd : public Module {
   }
 
   /// The functional arguments this module passes to conv{D}d().
-  ConvParams<D> params() const {
+  ConvFuncOptions<D> params() const {
     return {options_.stride, options_.padding, options_.dilation, options_.groups, options_.temporal_padding};
   }
   const Options& options() const { return options_; }
@@ -175,7 +175,7 @@ class ConvTransposeNd : public Module {
   }
 
   /// The functional arguments this module passes to conv_transpose{D}d().
-  ConvTransposeParams<D> params() const {
+  ConvTransposeFuncOptions<D> params() const {
     return {options_.stride, options_.padding, options_.output_padding, options_.dilation, options_.groups};
   }
   const Options& options() const { return options_; }

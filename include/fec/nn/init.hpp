@@ -22,21 +22,21 @@ std::pair<index_t, index_t> fan_in_and_fan_out(const Tensor<T>& t) {
   return {t.shape()[1] * receptive, t.shape()[0] * receptive};
 }
 
-enum class Nonlinearity { Linear, Sigmoid, Tanh, Relu, LeakyRelu };
+enum class Nonlinearity { linear, sigmoid, tanh, relu, leaky_relu };
 
 /// torch.nn.init.calculate_gain.
 inline double gain(Nonlinearity nl, double param = 0.01) {
   switch (nl) {
-    case Nonlinearity::Linear:
-    case Nonlinearity::Sigmoid: return 1.0;
-    case Nonlinearity::Tanh: return 5.0 / 3.0;
-    case Nonlinearity::Relu: return std::sqrt(2.0);
-    case Nonlinearity::LeakyRelu: return std::sqrt(2.0 / (1.0 + param * param));
+    case Nonlinearity::linear:
+    case Nonlinearity::sigmoid: return 1.0;
+    case Nonlinearity::tanh: return 5.0 / 3.0;
+    case Nonlinearity::relu: return std::sqrt(2.0);
+    case Nonlinearity::leaky_relu: return std::sqrt(2.0 / (1.0 + param * param));
   }
   return 1.0;
 }
 
-enum class FanMode { FanIn, FanOut };
+enum class FanMode { fan_in, fan_out };
 
 template <std::floating_point T>
 void uniform_(Tensor<T>& t, Generator& gen, double lo, double hi) {
@@ -62,19 +62,19 @@ void ones_(Tensor<T>& t) {
 /// He uniform: U(-b, b), b = gain * sqrt(3 / fan). torch's default for Linear/Conv weights
 /// is kaiming_uniform_(a = sqrt(5), LeakyRelu) = U(-1/sqrt(fan_in), 1/sqrt(fan_in)).
 template <std::floating_point T>
-void kaiming_uniform_(Tensor<T>& t, Generator& gen, double a = 0.0, FanMode mode = FanMode::FanIn,
-                      Nonlinearity nl = Nonlinearity::LeakyRelu) {
+void kaiming_uniform_(Tensor<T>& t, Generator& gen, double a = 0.0, FanMode mode = FanMode::fan_in,
+                      Nonlinearity nl = Nonlinearity::leaky_relu) {
   const auto [fan_in, fan_out] = fan_in_and_fan_out(t);
-  const double fan = static_cast<double>(mode == FanMode::FanIn ? fan_in : fan_out);
+  const double fan = static_cast<double>(mode == FanMode::fan_in ? fan_in : fan_out);
   const double bound = std::sqrt(3.0) * gain(nl, a) / std::sqrt(fan);
   uniform_(t, gen, -bound, bound);
 }
 /// He normal: N(0, gain / sqrt(fan)).
 template <std::floating_point T>
-void kaiming_normal_(Tensor<T>& t, Generator& gen, double a = 0.0, FanMode mode = FanMode::FanIn,
-                     Nonlinearity nl = Nonlinearity::LeakyRelu) {
+void kaiming_normal_(Tensor<T>& t, Generator& gen, double a = 0.0, FanMode mode = FanMode::fan_in,
+                     Nonlinearity nl = Nonlinearity::leaky_relu) {
   const auto [fan_in, fan_out] = fan_in_and_fan_out(t);
-  const double fan = static_cast<double>(mode == FanMode::FanIn ? fan_in : fan_out);
+  const double fan = static_cast<double>(mode == FanMode::fan_in ? fan_in : fan_out);
   normal_(t, gen, 0.0, gain(nl, a) / std::sqrt(fan));
 }
 /// Glorot uniform: U(-b, b), b = gain * sqrt(6 / (fan_in + fan_out)).

@@ -40,7 +40,7 @@ constexpr const char* pool_name(bool max, bool forward) {
 template <std::size_t D, std::floating_point T = float>
 class MaxPoolNd : public Module {
  public:
-  using Options = MaxPoolParams<D>;
+  using Options = MaxPoolFuncOptions<D>;
 
   MaxPoolNd() = default;
   explicit MaxPoolNd(const Options& opt) : options_(opt) {
@@ -75,7 +75,7 @@ using MaxPool3d = MaxPoolNd<3, T>;
 template <std::size_t D, std::floating_point T = float>
 class AvgPoolNd : public Module {
  public:
-  using Options = AvgPoolParams<D>;
+  using Options = AvgPoolFuncOptions<D>;
 
   AvgPoolNd() = default;
   explicit AvgPoolNd(const Options& opt) : options_(opt) {

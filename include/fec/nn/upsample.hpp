@@ -14,7 +14,7 @@ namespace fec::nn {
 template <std::floating_point T = float>
 class Upsample : public Module {
  public:
-  using Options = UpsampleParams;
+  using Options = UpsampleFuncOptions;
 
   Upsample() = default;
   explicit Upsample(const Options& opt) : options_(opt) {

@@ -5,11 +5,11 @@
 // whose keys are all masked gives zeros (torch gives NaN).
 //
 // One fused op per call, computed by kernels/attention.hpp in one of two ways:
-// AttentionPath::RowBlocked never holds the [..., L, S] probabilities: the forward works in
+// AttentionPath::row_blocked never holds the [..., L, S] probabilities: the forward works in
 // blocks of query rows and saves only the per-row log-sum-exp [..., L]; the backward
-// recomputes each block's probabilities from it (one more GEMM). AttentionPath::Materialized
+// recomputes each block's probabilities from it (one more GEMM). AttentionPath::materialized
 // keeps the probabilities (L * S per slice); MultiheadAttention uses it when it returns the
-// attention weights. The default, AttentionPath::Auto, materialises small problems (where
+// attention weights. The default, AttentionPath::automatic, materialises small problems (where
 // that is faster: up to 4 MiB of probabilities per slice and 64 MiB per call) and
 // row-blocks the rest.
 #pragma once
@@ -68,10 +68,10 @@ class AttentionMask {
 /// How scaled_dot_product_attention computes; both give the same results up to rounding
 /// (tested: 1e-12 relative in double), and each is bitwise independent of the thread count.
 enum class AttentionPath {
-  Auto,          ///< Materialized while a slice's probabilities take at most 4 MiB and the
-                 ///< call's 64 MiB (kernels/attention.hpp says why), RowBlocked beyond
-  RowBlocked,    ///< saves lse [..., L]; backward recomputes probabilities by row blocks
-  Materialized,  ///< saves the probabilities [..., L, S]
+  automatic,     ///< materialized while a slice's probabilities take at most 4 MiB and the
+                 ///< call's 64 MiB (kernels/attention.hpp says why), row_blocked beyond
+  row_blocked,   ///< saves lse [..., L]; backward recomputes probabilities by row blocks
+  materialized,  ///< saves the probabilities [..., L, S]
 };
 
 template <std::floating_point T>
@@ -79,7 +79,7 @@ struct AttentionOptions {
   const AttentionMask<T>* mask = nullptr;
   bool is_causal = false;
   std::optional<double> scale = std::nullopt;  // default 1 / sqrt(E)
-  AttentionPath path = AttentionPath::Auto;
+  AttentionPath path = AttentionPath::automatic;
 };
 
 namespace detail {
@@ -87,13 +87,13 @@ namespace detail {
 /// Whether a call of `slices` problems of L queries and S keys keeps its probabilities.
 template <std::floating_point T>
 bool attention_materializes(AttentionPath path, index_t slices, index_t l, index_t s) {
-  if (path != AttentionPath::Auto) return path == AttentionPath::Materialized;
+  if (path != AttentionPath::automatic) return path == AttentionPath::materialized;
   const double slice = static_cast<double>(l) * static_cast<double>(s) * sizeof(T);
   return slice <= static_cast<double>(kernels::kAttentionMaterializeSliceBytes) &&
          slice * static_cast<double>(slices) <= static_cast<double>(kernels::kAttentionMaterializeBytes);
 }
 
-/// The attention op. With want_probs (or AttentionPath::Materialized) it also returns the
+/// The attention op. With want_probs (or AttentionPath::materialized) it also returns the
 /// probabilities [..., L, S] (MultiheadAttention's weights); otherwise an undefined tensor.
 template <std::floating_point T>
 std::pair<Var<T>, Tensor<T>> attention_with_probs(const Var<T>& q, const Var<T>& k, const Var<T>& v,

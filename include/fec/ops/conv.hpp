@@ -73,29 +73,29 @@ std::ostream& operator<<(std::ostream& os, const ConvPadding<D>& p) {
 /// torch.nn.functional.conv{1,2,3}d's keyword arguments (zero padding), plus causal
 /// temporal padding.
 template <std::size_t D>
-struct ConvParams {
+struct ConvFuncOptions {
   ExpandingArray<D> stride = 1;
   ConvPadding<D> padding = 0;
   ExpandingArray<D> dilation = 1;
   index_t groups = 1;
   TemporalPadding temporal_padding = TemporalPadding::as_padding;
 };
-using Conv1dParams = ConvParams<1>;
-using Conv2dParams = ConvParams<2>;
-using Conv3dParams = ConvParams<3>;
+using Conv1dFuncOptions = ConvFuncOptions<1>;
+using Conv2dFuncOptions = ConvFuncOptions<2>;
+using Conv3dFuncOptions = ConvFuncOptions<3>;
 
 /// torch.nn.functional.conv_transpose{1,2,3}d's keyword arguments.
 template <std::size_t D>
-struct ConvTransposeParams {
+struct ConvTransposeFuncOptions {
   ExpandingArray<D> stride = 1;
   ExpandingArray<D> padding = 0;
   ExpandingArray<D> output_padding = 0;
   ExpandingArray<D> dilation = 1;
   index_t groups = 1;
 };
-using ConvTranspose1dParams = ConvTransposeParams<1>;
-using ConvTranspose2dParams = ConvTransposeParams<2>;
-using ConvTranspose3dParams = ConvTransposeParams<3>;
+using ConvTranspose1dFuncOptions = ConvTransposeFuncOptions<1>;
+using ConvTranspose2dFuncOptions = ConvTransposeFuncOptions<2>;
+using ConvTranspose3dFuncOptions = ConvTransposeFuncOptions<3>;
 
 namespace ops::detail {
 
@@ -168,7 +168,7 @@ void check_bias(const char* call, const Var<T>* bias, index_t channels) {
 
 /// The geometry of conv{D}d(x, w) with `p`, validated; `call` names the caller in errors.
 template <std::size_t D>
-kernels::ConvGeometry conv_geometry(const Shape& x, const Shape& w, const ConvParams<D>& p, const char* call) {
+kernels::ConvGeometry conv_geometry(const Shape& x, const Shape& w, const ConvFuncOptions<D>& p, const char* call) {
   check_conv_ranks<D>(call, x, w, p.groups, "[C_out, C_in/groups, kernel...]");
   check_window_params<D>(call, p.stride, p.padding, p.dilation);
   FEC_CHECK(w[0] % p.groups == 0, ValueError, call, ": groups=", p.groups, " does not divide the weight's ", w[0],
@@ -229,7 +229,7 @@ struct ConvPadAmounts {
 };
 
 template <std::size_t D>
-ConvPadAmounts<D> resolve_conv_padding(const char* call, const ConvParams<D>& p, const std::array<index_t, D>& kernel) {
+ConvPadAmounts<D> resolve_conv_padding(const char* call, const ConvFuncOptions<D>& p, const std::array<index_t, D>& kernel) {
   check_conv_padding<D>(call, p.stride, p.padding, p.temporal_padding);
   ConvPadAmounts<D> a;
   for (std::size_t i = 0; i < D; ++i) {
@@ -249,12 +249,12 @@ ConvPadAmounts<D> resolve_conv_padding(const char* call, const ConvParams<D>& p,
 }
 
 template <std::size_t D, std::floating_point T>
-Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvParams<D>& p, const char* call);
+Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvFuncOptions<D>& p, const char* call);
 
 /// conv_nd with padding 'same' / 'valid' or causal: the symmetric part of the padding goes
 /// to the kernel, the rest is an explicit zero pad of the input first.
 template <std::size_t D, std::floating_point T>
-Var<T> conv_nd_resolved(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvParams<D>& p,
+Var<T> conv_nd_resolved(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvFuncOptions<D>& p,
                         const char* call) {
   check_conv_ranks<D>(call, x.shape(), w.shape(), p.groups, "[C_out, C_in/groups, kernel...]");
   check_window_params<D>(call, p.stride, p.padding, p.dilation);
@@ -267,7 +267,7 @@ Var<T> conv_nd_resolved(const Var<T>& x, const Var<T>& w, const Var<T>* bias, co
   std::array<index_t, D> kernel{};
   for (std::size_t i = 0; i < D; ++i) kernel[i] = w.shape()[2 + i];
   const ConvPadAmounts<D> a = resolve_conv_padding<D>(call, p, kernel);
-  ConvParams<D> q = p;
+  ConvFuncOptions<D> q = p;
   q.temporal_padding = TemporalPadding::as_padding;
   std::array<index_t, D> sym{};
   std::array<index_t, 2 * D> extra{};  // torch order: last dimension first
@@ -285,7 +285,7 @@ Var<T> conv_nd_resolved(const Var<T>& x, const Var<T>& w, const Var<T>* bias, co
 }
 
 template <std::size_t D, std::floating_point T>
-Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvParams<D>& p, const char* call) {
+Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvFuncOptions<D>& p, const char* call) {
   if (!p.padding.is_explicit() || p.temporal_padding != TemporalPadding::as_padding)
     return conv_nd_resolved<D>(x, w, bias, p, call);
   const kernels::ConvGeometry g = conv_geometry<D>(x.shape(), w.shape(), p, call);
@@ -313,7 +313,7 @@ Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvP
 /// The geometry of the convolution whose adjoint is conv_transpose{D}d(x, w) with `p`:
 /// its input is the transposed convolution's output and its output that one's input.
 template <std::size_t D>
-kernels::ConvGeometry conv_transpose_geometry(const Shape& x, const Shape& w, const ConvTransposeParams<D>& p,
+kernels::ConvGeometry conv_transpose_geometry(const Shape& x, const Shape& w, const ConvTransposeFuncOptions<D>& p,
                                               const char* call) {
   check_conv_ranks<D>(call, x, w, p.groups, "[C_in, C_out/groups, kernel...]");
   check_window_params<D>(call, p.stride, p.padding, p.dilation);
@@ -342,7 +342,7 @@ kernels::ConvGeometry conv_transpose_geometry(const Shape& x, const Shape& w, co
 }
 
 template <std::size_t D, std::floating_point T>
-Var<T> conv_transpose_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvTransposeParams<D>& p,
+Var<T> conv_transpose_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvTransposeFuncOptions<D>& p,
                          const char* call) {
   const kernels::ConvGeometry g = conv_transpose_geometry<D>(x.shape(), w.shape(), p, call);
   check_bias(call, bias, g.in_channels);
@@ -376,36 +376,36 @@ Var<T> conv_transpose_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, c
 /// torch.nn.functional.conv1d: x (N,C_in,L), weight [C_out, C_in/groups, k], bias [C_out] or null.
 template <std::floating_point T>
 Var<T> conv1d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
-              std::type_identity_t<const Var<T>*> bias = nullptr, const Conv1dParams& p = {}) {
+              std::type_identity_t<const Var<T>*> bias = nullptr, const Conv1dFuncOptions& p = {}) {
   return ops::detail::conv_nd<1>(x, weight, bias, p, "conv1d()");
 }
 template <std::floating_point T>
 Var<T> conv1d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight, const std::type_identity_t<Var<T>>& bias,
-              const Conv1dParams& p = {}) {
+              const Conv1dFuncOptions& p = {}) {
   return ops::detail::conv_nd<1>(x, weight, &bias, p, "conv1d()");
 }
 
 /// torch.nn.functional.conv2d: x (N,C_in,H,W), weight [C_out, C_in/groups, kh, kw], bias [C_out] or null.
 template <std::floating_point T>
 Var<T> conv2d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
-              std::type_identity_t<const Var<T>*> bias = nullptr, const Conv2dParams& p = {}) {
+              std::type_identity_t<const Var<T>*> bias = nullptr, const Conv2dFuncOptions& p = {}) {
   return ops::detail::conv_nd<2>(x, weight, bias, p, "conv2d()");
 }
 template <std::floating_point T>
 Var<T> conv2d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight, const std::type_identity_t<Var<T>>& bias,
-              const Conv2dParams& p = {}) {
+              const Conv2dFuncOptions& p = {}) {
   return ops::detail::conv_nd<2>(x, weight, &bias, p, "conv2d()");
 }
 
 /// torch.nn.functional.conv3d: x (N,C_in,D,H,W), weight [C_out, C_in/groups, kd, kh, kw], bias [C_out] or null.
 template <std::floating_point T>
 Var<T> conv3d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
-              std::type_identity_t<const Var<T>*> bias = nullptr, const Conv3dParams& p = {}) {
+              std::type_identity_t<const Var<T>*> bias = nullptr, const Conv3dFuncOptions& p = {}) {
   return ops::detail::conv_nd<3>(x, weight, bias, p, "conv3d()");
 }
 template <std::floating_point T>
 Var<T> conv3d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight, const std::type_identity_t<Var<T>>& bias,
-              const Conv3dParams& p = {}) {
+              const Conv3dFuncOptions& p = {}) {
   return ops::detail::conv_nd<3>(x, weight, &bias, p, "conv3d()");
 }
 
@@ -413,12 +413,12 @@ Var<T> conv3d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight, const
 /// bias [C_out] or null; output length (L-1)*stride - 2*padding + dilation*(k-1) + output_padding + 1.
 template <std::floating_point T>
 Var<T> conv_transpose1d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
-                        std::type_identity_t<const Var<T>*> bias = nullptr, const ConvTranspose1dParams& p = {}) {
+                        std::type_identity_t<const Var<T>*> bias = nullptr, const ConvTranspose1dFuncOptions& p = {}) {
   return ops::detail::conv_transpose_nd<1>(x, weight, bias, p, "conv_transpose1d()");
 }
 template <std::floating_point T>
 Var<T> conv_transpose1d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
-                        const std::type_identity_t<Var<T>>& bias, const ConvTranspose1dParams& p = {}) {
+                        const std::type_identity_t<Var<T>>& bias, const ConvTranspose1dFuncOptions& p = {}) {
   return ops::detail::conv_transpose_nd<1>(x, weight, &bias, p, "conv_transpose1d()");
 }
 
@@ -426,12 +426,12 @@ Var<T> conv_transpose1d(const Var<T>& x, const std::type_identity_t<Var<T>>& wei
 /// bias [C_out] or null; output size (in-1)*stride - 2*padding + dilation*(k-1) + output_padding + 1.
 template <std::floating_point T>
 Var<T> conv_transpose2d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
-                        std::type_identity_t<const Var<T>*> bias = nullptr, const ConvTranspose2dParams& p = {}) {
+                        std::type_identity_t<const Var<T>*> bias = nullptr, const ConvTranspose2dFuncOptions& p = {}) {
   return ops::detail::conv_transpose_nd<2>(x, weight, bias, p, "conv_transpose2d()");
 }
 template <std::floating_point T>
 Var<T> conv_transpose2d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
-                        const std::type_identity_t<Var<T>>& bias, const ConvTranspose2dParams& p = {}) {
+                        const std::type_identity_t<Var<T>>& bias, const ConvTranspose2dFuncOptions& p = {}) {
   return ops::detail::conv_transpose_nd<2>(x, weight, &bias, p, "conv_transpose2d()");
 }
 
@@ -439,12 +439,12 @@ Var<T> conv_transpose2d(const Var<T>& x, const std::type_identity_t<Var<T>>& wei
 /// bias [C_out] or null; output sizes as conv_transpose2d's, per dimension.
 template <std::floating_point T>
 Var<T> conv_transpose3d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
-                        std::type_identity_t<const Var<T>*> bias = nullptr, const ConvTranspose3dParams& p = {}) {
+                        std::type_identity_t<const Var<T>*> bias = nullptr, const ConvTranspose3dFuncOptions& p = {}) {
   return ops::detail::conv_transpose_nd<3>(x, weight, bias, p, "conv_transpose3d()");
 }
 template <std::floating_point T>
 Var<T> conv_transpose3d(const Var<T>& x, const std::type_identity_t<Var<T>>& weight,
-                        const std::type_identity_t<Var<T>>& bias, const ConvTranspose3dParams& p = {}) {
+                        const std::type_identity_t<Var<T>>& bias, const ConvTranspose3dFuncOptions& p = {}) {
   return ops::detail::conv_transpose_nd<3>(x, weight, &bias, p, "conv_transpose3d()");
 }
 

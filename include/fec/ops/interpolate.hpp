@@ -38,7 +38,7 @@ inline const char* to_string(InterpolateMode m) {
 /// or scale_factor, each one value for every spatial dimension or one per dimension.
 /// align_corners only with the linear modes (unset = false); recompute_scale_factor only
 /// with scale_factor (unset = false).
-struct InterpolateParams {
+struct InterpolateFuncOptions {
   Shape size{};
   std::vector<double> scale_factor{};
   InterpolateMode mode = InterpolateMode::nearest;
@@ -60,7 +60,7 @@ struct InterpolateGeometry {
   std::size_t dims = 0;
 };
 
-inline InterpolateGeometry interpolate_geometry(const Shape& x, const InterpolateParams& p, const char* call) {
+inline InterpolateGeometry interpolate_geometry(const Shape& x, const InterpolateFuncOptions& p, const char* call) {
   const index_t rank = static_cast<index_t>(x.size());
   if (is_linear_mode(p.mode)) {
     const index_t want = p.mode == InterpolateMode::linear ? 3 : p.mode == InterpolateMode::bilinear ? 4 : 5;
@@ -105,7 +105,7 @@ inline InterpolateGeometry interpolate_geometry(const Shape& x, const Interpolat
 }
 
 template <std::floating_point T>
-Var<T> interpolate_op(const Var<T>& x, const InterpolateParams& p, const char* call) {
+Var<T> interpolate_op(const Var<T>& x, const InterpolateFuncOptions& p, const char* call) {
   const InterpolateGeometry ig = interpolate_geometry(x.shape(), p, call);
   const kernels::PoolGeometry& g = ig.g;
   Shape out{x.shape()[0], x.shape()[1]};
@@ -145,7 +145,7 @@ Var<T> interpolate_op(const Var<T>& x, const InterpolateParams& p, const char* c
 /// torch.nn.functional.interpolate(x, size or scale_factor, mode, align_corners,
 /// recompute_scale_factor); x (N,C,L), (N,C,H,W) or (N,C,D,H,W) as the mode allows.
 template <std::floating_point T>
-Var<T> interpolate(const Var<T>& x, const InterpolateParams& p) {
+Var<T> interpolate(const Var<T>& x, const InterpolateFuncOptions& p) {
   return ops::detail::interpolate_op(x, p, "interpolate()");
 }
 

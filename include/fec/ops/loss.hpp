@@ -14,16 +14,16 @@
 
 namespace fec {
 
-enum class Reduction { None, Mean, Sum };
+enum class Reduction { none, mean, sum };
 
 namespace ops::detail {
 
 template <std::floating_point T>
 Var<T> reduce_loss(const Var<T>& loss, Reduction r) {
   switch (r) {
-    case Reduction::Mean: return mean(loss);
-    case Reduction::Sum: return sum(loss);
-    case Reduction::None: break;
+    case Reduction::mean: return mean(loss);
+    case Reduction::sum: return sum(loss);
+    case Reduction::none: break;
   }
   return loss;
 }
@@ -38,14 +38,14 @@ void check_same_shape(const Var<T>& input, const Var<T>& target, const char* cal
 
 /// mean((input - target)^2)
 template <std::floating_point T>
-Var<T> mse_loss(const Var<T>& input, const Var<T>& target, Reduction reduction = Reduction::Mean) {
+Var<T> mse_loss(const Var<T>& input, const Var<T>& target, Reduction reduction = Reduction::mean) {
   ops::detail::check_same_shape(input, target, "mse_loss()");
   return ops::detail::reduce_loss(square(input - target), reduction);
 }
 
 /// 0.5 d^2 / beta where |d| < beta, else |d| - 0.5 beta (d = input - target).
 template <std::floating_point T>
-Var<T> smooth_l1_loss(const Var<T>& input, const Var<T>& target, Reduction reduction = Reduction::Mean,
+Var<T> smooth_l1_loss(const Var<T>& input, const Var<T>& target, Reduction reduction = Reduction::mean,
                       std::type_identity_t<T> beta = T(1)) {
   ops::detail::check_same_shape(input, target, "smooth_l1_loss()");
   FEC_CHECK(beta >= 0, ValueError, "smooth_l1_loss(): beta must be >= 0, got ", beta);
@@ -62,7 +62,7 @@ Var<T> smooth_l1_loss(const Var<T>& input, const Var<T>& target, Reduction reduc
 /// so large logits do not overflow. pos_weight (optional) broadcasts against the input.
 template <std::floating_point T>
 Var<T> binary_cross_entropy_with_logits(const Var<T>& input, const Var<T>& target,
-                                        Reduction reduction = Reduction::Mean,
+                                        Reduction reduction = Reduction::mean,
                                         const Var<T>* pos_weight = nullptr) {
   ops::detail::check_same_shape(input, target, "binary_cross_entropy_with_logits()");
   const Var<T> sp = softplus(-input);
@@ -81,7 +81,7 @@ Var<T> binary_cross_entropy_with_logits(const Var<T>& input, const Var<T>& targe
 /// broadcasts to the input's.
 template <std::floating_point T>
 Var<T> gaussian_nll_loss(const Var<T>& input, const Var<T>& target, const Var<T>& var_in, bool full = false,
-                         std::type_identity_t<T> eps = T(1e-6), Reduction reduction = Reduction::Mean) {
+                         std::type_identity_t<T> eps = T(1e-6), Reduction reduction = Reduction::mean) {
   ops::detail::check_same_shape(input, target, "gaussian_nll_loss()");
   // torch's homoscedastic case var [..., N] for input [..., N, D] is checked before any
   // broadcast: without it var [N] would broadcast along D (wrong when N == D, an error otherwise).

@@ -133,13 +133,13 @@ Var<T> elu(const Var<T>& a, std::type_identity_t<T> alpha = T(1)) {
 }
 
 /// How gelu approximates the Gaussian CDF (torch's approximate="none" / "tanh").
-enum class GeluApproximation { None, Tanh };
+enum class GeluApproximation { none, tanh };
 
 template <std::floating_point T>
-Var<T> gelu(const Var<T>& a, GeluApproximation approx = GeluApproximation::None) {
+Var<T> gelu(const Var<T>& a, GeluApproximation approx = GeluApproximation::none) {
   constexpr T inv_sqrt2 = T(0.70710678118654752440);
   constexpr T inv_sqrt_2pi = T(0.39894228040143267794);
-  if (approx == GeluApproximation::None)
+  if (approx == GeluApproximation::none)
     return ops::detail::pointwise(a, "gelu", [](T x) { return T(0.5) * x * (T(1) + std::erf(x * inv_sqrt2)); },
                                   [](T x, T) {
                                     const T cdf = T(0.5) * (T(1) + std::erf(x * inv_sqrt2));

@@ -21,21 +21,21 @@ namespace fec {
 
 /// torch.nn.functional.max_pool{1,2,3}d's arguments; an unset stride means stride = kernel.
 template <std::size_t D>
-struct MaxPoolParams {
+struct MaxPoolFuncOptions {
   ExpandingArray<D> kernel{};
   ExpandingArray<D> stride{};
   ExpandingArray<D> padding = 0;
   ExpandingArray<D> dilation = 1;
   bool ceil_mode = false;
 };
-using MaxPool1dParams = MaxPoolParams<1>;
-using MaxPool2dParams = MaxPoolParams<2>;
-using MaxPool3dParams = MaxPoolParams<3>;
+using MaxPool1dFuncOptions = MaxPoolFuncOptions<1>;
+using MaxPool2dFuncOptions = MaxPoolFuncOptions<2>;
+using MaxPool3dFuncOptions = MaxPoolFuncOptions<3>;
 
 /// torch.nn.functional.avg_pool{1,2,3}d's arguments; an unset stride means stride = kernel.
 /// (torch's avg_pool1d has no divisor_override; here every dimension count has it.)
 template <std::size_t D>
-struct AvgPoolParams {
+struct AvgPoolFuncOptions {
   ExpandingArray<D> kernel{};
   ExpandingArray<D> stride{};
   ExpandingArray<D> padding = 0;
@@ -43,9 +43,9 @@ struct AvgPoolParams {
   bool count_include_pad = true;
   std::optional<index_t> divisor_override{};
 };
-using AvgPool1dParams = AvgPoolParams<1>;
-using AvgPool2dParams = AvgPoolParams<2>;
-using AvgPool3dParams = AvgPoolParams<3>;
+using AvgPool1dFuncOptions = AvgPoolFuncOptions<1>;
+using AvgPool2dFuncOptions = AvgPoolFuncOptions<2>;
+using AvgPool3dFuncOptions = AvgPoolFuncOptions<3>;
 
 /// A max pooling's output and, per output element (same row-major layout), the flat index
 /// of its maximum within the input's (N, C) plane: torch's return_indices=True
@@ -100,7 +100,7 @@ Shape pool_output_shape(const Shape& x, const kernels::PoolGeometry& g) {
 
 /// max_pool{D}d; `indices`, when given, receives the argmax of every output.
 template <std::size_t D, std::floating_point T>
-Var<T> max_pool_op(const Var<T>& x, const MaxPoolParams<D>& p, const char* call, std::vector<index_t>* indices = nullptr) {
+Var<T> max_pool_op(const Var<T>& x, const MaxPoolFuncOptions<D>& p, const char* call, std::vector<index_t>* indices = nullptr) {
   const kernels::PoolGeometry g = pool_geometry<D>(x.shape(), p.kernel, p.stride, p.padding, p.dilation, p.ceil_mode, call);
   Tensor<T> y = Tensor<T>::empty(pool_output_shape<D>(x.shape(), g));
   auto argmax = std::make_shared<std::vector<index_t>>(static_cast<std::size_t>(y.numel()));
@@ -114,7 +114,7 @@ Var<T> max_pool_op(const Var<T>& x, const MaxPoolParams<D>& p, const char* call,
 }
 
 template <std::size_t D, std::floating_point T>
-Var<T> avg_pool_op(const Var<T>& x, const AvgPoolParams<D>& p, const char* call) {
+Var<T> avg_pool_op(const Var<T>& x, const AvgPoolFuncOptions<D>& p, const char* call) {
   const kernels::PoolGeometry g = pool_geometry<D>(x.shape(), p.kernel, p.stride, p.padding, ExpandingArray<D>(1),
                                                    p.ceil_mode, call);
   if (p.divisor_override)
@@ -130,7 +130,7 @@ Var<T> avg_pool_op(const Var<T>& x, const AvgPoolParams<D>& p, const char* call)
 }
 
 template <std::size_t D, std::floating_point T>
-MaxPoolWithIndices<T> max_pool_with_indices_op(const Var<T>& x, const MaxPoolParams<D>& p, const char* call) {
+MaxPoolWithIndices<T> max_pool_with_indices_op(const Var<T>& x, const MaxPoolFuncOptions<D>& p, const char* call) {
   MaxPoolWithIndices<T> r;
   r.output = max_pool_op<D>(x, p, call, &r.indices);
   return r;
@@ -164,49 +164,49 @@ Var<T> adaptive_avg_pool(const Var<T>& x, const ExpandingArray<D>& output_size, 
 
 /// torch.nn.functional.max_pool1d on x (N,C,L).
 template <std::floating_point T>
-Var<T> max_pool1d(const Var<T>& x, const MaxPool1dParams& p) {
+Var<T> max_pool1d(const Var<T>& x, const MaxPool1dFuncOptions& p) {
   return ops::detail::max_pool_op<1>(x, p, "max_pool1d()");
 }
 /// torch.nn.functional.max_pool2d on x (N,C,H,W).
 template <std::floating_point T>
-Var<T> max_pool2d(const Var<T>& x, const MaxPool2dParams& p) {
+Var<T> max_pool2d(const Var<T>& x, const MaxPool2dFuncOptions& p) {
   return ops::detail::max_pool_op<2>(x, p, "max_pool2d()");
 }
 /// torch.nn.functional.max_pool3d on x (N,C,D,H,W).
 template <std::floating_point T>
-Var<T> max_pool3d(const Var<T>& x, const MaxPool3dParams& p) {
+Var<T> max_pool3d(const Var<T>& x, const MaxPool3dFuncOptions& p) {
   return ops::detail::max_pool_op<3>(x, p, "max_pool3d()");
 }
 
 /// max_pool1d with return_indices=True: the output and each maximum's index in its plane.
 template <std::floating_point T>
-MaxPoolWithIndices<T> max_pool1d_with_indices(const Var<T>& x, const MaxPool1dParams& p) {
+MaxPoolWithIndices<T> max_pool1d_with_indices(const Var<T>& x, const MaxPool1dFuncOptions& p) {
   return ops::detail::max_pool_with_indices_op<1>(x, p, "max_pool1d_with_indices()");
 }
 /// max_pool2d with return_indices=True: the output and each maximum's flat index h * W + w.
 template <std::floating_point T>
-MaxPoolWithIndices<T> max_pool2d_with_indices(const Var<T>& x, const MaxPool2dParams& p) {
+MaxPoolWithIndices<T> max_pool2d_with_indices(const Var<T>& x, const MaxPool2dFuncOptions& p) {
   return ops::detail::max_pool_with_indices_op<2>(x, p, "max_pool2d_with_indices()");
 }
 /// max_pool3d with return_indices=True: the output and each maximum's flat index (d * H + h) * W + w.
 template <std::floating_point T>
-MaxPoolWithIndices<T> max_pool3d_with_indices(const Var<T>& x, const MaxPool3dParams& p) {
+MaxPoolWithIndices<T> max_pool3d_with_indices(const Var<T>& x, const MaxPool3dFuncOptions& p) {
   return ops::detail::max_pool_with_indices_op<3>(x, p, "max_pool3d_with_indices()");
 }
 
 /// torch.nn.functional.avg_pool1d on x (N,C,L).
 template <std::floating_point T>
-Var<T> avg_pool1d(const Var<T>& x, const AvgPool1dParams& p) {
+Var<T> avg_pool1d(const Var<T>& x, const AvgPool1dFuncOptions& p) {
   return ops::detail::avg_pool_op<1>(x, p, "avg_pool1d()");
 }
 /// torch.nn.functional.avg_pool2d on x (N,C,H,W).
 template <std::floating_point T>
-Var<T> avg_pool2d(const Var<T>& x, const AvgPool2dParams& p) {
+Var<T> avg_pool2d(const Var<T>& x, const AvgPool2dFuncOptions& p) {
   return ops::detail::avg_pool_op<2>(x, p, "avg_pool2d()");
 }
 /// torch.nn.functional.avg_pool3d on x (N,C,D,H,W).
 template <std::floating_point T>
-Var<T> avg_pool3d(const Var<T>& x, const AvgPool3dParams& p) {
+Var<T> avg_pool3d(const Var<T>& x, const AvgPool3dFuncOptions& p) {
   return ops::detail::avg_pool_op<3>(x, p, "avg_pool3d()");
 }
 
