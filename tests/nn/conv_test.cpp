@@ -529,15 +529,7 @@ TEST(ConvNoGrad, RecordsNothing) {
 
 // ---- errors ---------------------------------------------------------------------------
 
-template <class E, class F>
-void expect_error(F&& f, const std::string& needle) {
-  try {
-    f();
-    ADD_FAILURE() << "expected an exception mentioning: " << needle;
-  } catch (const E& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << "message: " << e.what();
-  }
-}
+using fec::testing::expect_error;
 
 TEST(ConvErrors, NameTheCallAndShapes) {
   Generator g(1);

@@ -8,6 +8,7 @@
 #include "fec/nn/norm.hpp"
 #include "layer_fixture.hpp"
 #include "support/gradcheck.hpp"
+#include "support/threads.hpp"
 
 namespace fec {
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
@@ -259,6 +260,7 @@ TEST(LayerNorm, BadInputThrows) {
 // Per-channel and per-row reductions run in a fixed order: the thread count changes
 // nothing, bitwise.
 TEST(Norms, ResultsDoNotDependOnTheThreadCount) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
   Generator gen(11);
   const Tensor<float> x = randn<float>({4, 64, 8, 8}, gen), g = randn<float>({4, 64, 8, 8}, gen);
   const Tensor<float> xl = randn<float>({64, 256}, gen), gl = randn<float>({64, 256}, gen);
@@ -539,6 +541,7 @@ TEST(LayerNorm, NativeLayerNormStatisticsAreCopies) {
 }
 
 TEST(Norms, InstanceAndRMSNormDoNotDependOnTheThreadCount) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
   Generator gen(19);
   const Tensor<float> x = randn<float>({4, 16, 8, 8}, gen), g = randn<float>({4, 16, 8, 8}, gen);
   const Tensor<float> xl = randn<float>({64, 512}, gen), gl = randn<float>({64, 512}, gen);

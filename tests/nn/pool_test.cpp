@@ -6,6 +6,7 @@
 #include "conv_fixture_case.hpp"
 #include "fec/nn/pooling.hpp"
 #include "support/gradcheck.hpp"
+#include "support/expect_error.hpp"
 
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
@@ -161,15 +162,7 @@ TEST(PoolGradcheck, Modules) {
   EXPECT_TRUE(gradcheck([&](const std::vector<Var<double>>& v) { return a3(v[0]); }, {fec::randn<double>({1, 2, 3, 2, 5}, g)}));
 }
 
-template <class E, class F>
-void expect_error(F&& f, const std::string& needle) {
-  try {
-    f();
-    ADD_FAILURE() << "expected an exception mentioning: " << needle;
-  } catch (const E& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << "message: " << e.what();
-  }
-}
+using fec::testing::expect_error;
 
 TEST(PoolErrors, NameTheCallAndShapes) {
   nn::MaxPool2d<float> mp({.kernel = 3, .stride = 2, .padding = 1});

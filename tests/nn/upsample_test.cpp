@@ -6,6 +6,7 @@
 #include "conv_fixture_case.hpp"
 #include "fec/nn/upsample.hpp"
 #include "support/gradcheck.hpp"
+#include "support/expect_error.hpp"
 
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
@@ -67,15 +68,7 @@ TEST(UpsampleGradcheck, FunctionalAndModule) {
                         {fec::randn<double>({1, 2, 2, 2, 3}, g)}));
 }
 
-template <class E, class F>
-void expect_error(F&& f, const std::string& needle) {
-  try {
-    f();
-    ADD_FAILURE() << "expected an exception mentioning: " << needle;
-  } catch (const E& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << "message: " << e.what();
-  }
-}
+using fec::testing::expect_error;
 
 TEST(UpsampleErrors, NameTheCallAndShapes) {
   nn::Upsample<float> up({.scale_factor = {1, 2, 2}});

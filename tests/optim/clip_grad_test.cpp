@@ -9,6 +9,7 @@
 #include "fec/core/random.hpp"
 #include "fec/optim/clip_grad.hpp"
 #include "support/fixtures.hpp"
+#include "support/threads.hpp"
 
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 using fec::Tensor;
@@ -66,6 +67,7 @@ TEST(ClipGradNorm, ClipsToMaxNormAndLeavesSmallGradientsBitwise) {
 }
 
 TEST(ClipGradNorm, TotalDoesNotDependOnTheThreadCount) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
   fec::Generator gen(11);
   Var<float> p = fec::param(Tensor<float>::zeros({300000}));
   const Tensor<float> g = fec::randn<float>({300000}, gen);

@@ -8,6 +8,7 @@
 #include <initializer_list>
 #include <string>
 #include <string_view>
+#include <utility>
 
 namespace fec::testing {
 
@@ -28,6 +29,12 @@ template <class E, class F>
     return ::testing::AssertionFailure() << "threw a non-std exception";
   }
   return ::testing::AssertionFailure() << "did not throw";
+}
+
+/// Expects f() to throw an E (or a subclass) whose message contains `needle`.
+template <class E, class F>
+void expect_error(F&& f, const std::string& needle) {
+  EXPECT_TRUE(throws_with<E>(std::forward<F>(f), {needle}));
 }
 
 }  // namespace fec::testing
