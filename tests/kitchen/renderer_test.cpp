@@ -16,11 +16,6 @@
 
 using namespace fec::kitchen;
 
-namespace fec::kitchen {
-// GoogleTest prints object ids by name (found by argument-dependent lookup).
-inline void PrintTo(ObjectId id, std::ostream* os) { *os << object_name(id); }
-}  // namespace fec::kitchen
-
 namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
 
 /// Pixel position of a world point for a camera (same pinhole model as the renderer).
@@ -190,7 +185,17 @@ TEST(KitchenRenderer, ObjectIdsNameTheObjectAtItsProjection) {
   // The arm's palm and elbow: the gripper and the arm.
   const ArmPose arm = solve_arm(s.scene, s.ee);
   EXPECT_EQ(id_at(arm.tcp - 0.055 * arm.tool.col(2)), ObjectId::gripper);
-  EXPECT_EQ(id_at(arm.elbow), ObjectId::robot);
+  // The elbow of this corner pose is outside the frame: test the first point of the forearm
+  // (elbow to tool) that projects inside it.
+  bool forearm_in_view = false;
+  for (int i = 0; i <= 6 && !forearm_in_view; ++i) {
+    const Vec3 p = arm.elbow + (0.1 * i) * (arm.tcp - arm.elbow);
+    const auto [x, y] = project(cam, p);
+    if (x < 0 || y < 0 || x >= cam.width || y >= cam.height) continue;
+    forearm_in_view = true;
+    EXPECT_EQ(ids.at(x, y), ObjectId::robot) << "forearm point " << i;
+  }
+  EXPECT_TRUE(forearm_in_view);
   // The nearer of two blocks on one ray wins, as for the colours; moved aside, the other shows.
   SceneState z = test::calvin_state(Vec3(0.0, -0.25, 0.4));
   z.blocks[0].position = Vec3(0.0, 0.10, layout::kBlockHalf);

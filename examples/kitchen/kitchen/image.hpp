@@ -38,9 +38,16 @@ struct LabelImage {
   int height = 0;
   std::vector<T> data;
 
-  T& at(int x, int y) { return data[static_cast<std::size_t>(y) * width + x]; }
-  const T& at(int x, int y) const { return data[static_cast<std::size_t>(y) * width + x]; }
+  T& at(int x, int y) { return data[index(x, y)]; }
+  const T& at(int x, int y) const { return data[index(x, y)]; }
   bool operator==(const LabelImage&) const = default;
+
+ private:
+  std::size_t index(int x, int y) const {
+    FEC_CHECK(x >= 0 && y >= 0 && x < width && y < height, ValueError, "LabelImage::at(): pixel (", x, ", ", y,
+              ") outside the ", width, " x ", height, " image");
+    return static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x);
+  }
 };
 
 /// 1 where a pixel shows the robot (arm, base or gripper), 0 elsewhere.

@@ -15,6 +15,7 @@
 
 #include <algorithm>
 #include <array>
+#include <ostream>
 #include <cmath>
 #include <cstdint>
 #include <string_view>
@@ -68,7 +69,13 @@ inline constexpr std::array<std::string_view, kNumObjectIds> kObjectNames = {
     "light_switch", "lightbulb", "button", "led", "block_red", "block_blue", "block_pink",
     "cabinet", "counter", "door", "door_handle", "robot", "gripper"};
 
-inline std::string_view object_name(ObjectId id) { return kObjectNames[static_cast<int>(id)]; }
+inline std::string_view object_name(ObjectId id) {
+  const int i = static_cast<int>(id);
+  return i >= 0 && i < kNumObjectIds ? kObjectNames[static_cast<std::size_t>(i)] : std::string_view("invalid");
+}
+
+/// Prints the id's name (gtest and error messages).
+inline std::ostream& operator<<(std::ostream& os, ObjectId id) { return os << object_name(id); }
 
 /// Part of the robot (what a robot-free render leaves out).
 inline bool is_robot(ObjectId id) { return id == ObjectId::robot || id == ObjectId::gripper; }
