@@ -2,7 +2,7 @@
 // generic over the actor and critic modules, with TD3+BC (Fujimoto & Gu 2021) as an option.
 //
 // One update(batch), in the order of sfujim/TD3 (TD3.py, train()):
-//   1. it += 1
+//   1. it += 1 (once the forwards of step 3 accepted the batch)
 //   2. under NoGradGuard: noise = clip(N(0, policy_noise * max_action), -noise_clip * max_action,
 //      +noise_clip * max_action); a' = clip(actor_target(s') + noise, -max_action, max_action);
 //      y = r + (1 - terminated) * gamma * min(Q1'(s', a'), Q2'(s', a'))
@@ -199,7 +199,6 @@ class TD3 {
   /// One TD3 update on `batch`; `gen` draws the target policy smoothing noise.
   TD3Stats update(const TD3Batch<T>& batch, Generator& gen) {
     check_batch(batch);
-    ++step_;
     TD3Stats stats;
     const T max_a = static_cast<T>(options_.max_action);
     Var<T> y;
@@ -222,6 +221,7 @@ class TD3 {
     const Var<T> q1 = critic1_.forward(obs, action), q2 = critic2_.forward(obs, action);
     check_q(q1, batch, "critic1");
     check_q(q2, batch, "critic2");
+    ++step_;  // after the forwards that can refuse the batch, before anything changes
     const Var<T> critic_loss = mse_loss(q1, y) + mse_loss(q2, y);
     critic_opt_->zero_grad();
     critic_loss.backward();
