@@ -13,6 +13,7 @@
 #include "fec/core.hpp"
 #include "fec/encoders/conv_encoder.hpp"
 #include "fec/nn.hpp"
+#include "fec/rl/replay_buffer.hpp"
 
 #if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
 #define FEC_ALLOC_COUNTING 0
@@ -182,6 +183,35 @@ TEST(AllocationFree, NoNodeIsCreatedUnderNoGrad) {
   const Var<float> y = relu(matmul(w, w) + 1.0f);
   EXPECT_EQ(y.node(), nullptr);
   EXPECT_FALSE(y.requires_grad());
+}
+
+TEST(AllocationFree, ReplayBufferAddAndSample) {
+  skip_without_counting();
+  if (IsSkipped()) return;
+  // rl::ReplayBuffer: a preallocated ring; add() and sample() into caller-owned tensors make no
+  // allocation once the batch tensors exist.
+  rl::ReplayBuffer<float> buf(1000, {{"obs", {8}}, {"action", {2}}, {"reward", {1}}, {"next_obs", {8}},
+                                     {"terminated", {1}}});
+  std::vector<Tensor<float>> batch = buf.make_batch(256);
+  Generator gen(11);
+  float obs[8] = {}, act[2] = {}, rew = 0, term = 0;
+  auto add = [&](int k) {
+    obs[0] = float(k);
+    rew = float(k) * 0.5f;
+    buf.add({std::span<const float>(obs), std::span<const float>(act), std::span<const float>(&rew, 1),
+             std::span<const float>(obs), std::span<const float>(&term, 1)});
+  };
+  for (int k = 0; k < 300; ++k) add(k);
+  buf.sample(gen, batch);  // warm-up
+  const long n = allocations_in([&] {
+    for (int k = 0; k < 2000; ++k) {  // wraps the ring twice
+      add(k);
+      buf.sample(gen, batch);
+    }
+  });
+  EXPECT_EQ(n, 0) << "heap allocations in 2000 add() + sample(256) calls";
+  std::printf("ReplayBuffer add + sample (batch 256, 5 fields): %ld heap allocations in 2000 calls after warm-up\n", n);
+  EXPECT_EQ(buf.size(), 1000);
 }
 
 }  // namespace
