@@ -4,5 +4,6 @@
 
 #include "fec/rl/env.hpp"
 #include "fec/rl/noise.hpp"
+#include "fec/rl/normalizer.hpp"
 #include "fec/rl/replay_buffer.hpp"
 #include "fec/rl/td3.hpp"

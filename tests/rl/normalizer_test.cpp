@@ -6,6 +6,7 @@
 #include <cmath>
 #include <limits>
 
+#include "fec/core/random.hpp"
 #include "fec/rl/normalizer.hpp"
 #include "support/expect_error.hpp"
 

@@ -111,10 +111,11 @@ TEST(TD3, TerminatedStopsBootstrapping) {
     const auto b = random_batch(32, g, term);
     const auto stats = agent.update(b, gen);
     const double r = fec::mean(b.reward);
-    if (term == 1.f)
+    if (term == 1.f) {
       EXPECT_NEAR(stats.target_mean, r, 1e-6);  // y = r exactly where terminated
-    else
+    } else {
       EXPECT_GT(std::abs(stats.target_mean - r), 1e-4);  // bootstrapped
+    }
   }
 }
 
@@ -204,7 +205,9 @@ TEST(TD3, ResumesBitwiseFromACheckpoint) {
   const auto resumed = run(b, sample_b, noise_b, 9);
   ASSERT_EQ(continued.size(), resumed.size());
   for (std::size_t i = 0; i < continued.size(); ++i)
-    if (!std::isnan(continued[i])) EXPECT_EQ(continued[i], resumed[i]) << "entry " << i;
+    if (!std::isnan(continued[i])) {
+      EXPECT_EQ(continued[i], resumed[i]) << "entry " << i;
+    }
   EXPECT_EQ(values(a.actor()), values(b.actor()));
   EXPECT_EQ(values(a.critic2_target()), values(b.critic2_target()));
   const auto info = fec::io::read_checkpoint_info(path);
