@@ -15,6 +15,7 @@
 #include <nlohmann/json.hpp>
 
 #include "fec/core/error.hpp"
+#include "fec/grounding/detail/text.hpp"
 #include "fec/grounding/ontology.hpp"
 #include "fec/grounding/rollout.hpp"
 #include "fec/grounding/task_spec.hpp"
@@ -42,7 +43,7 @@ class GroundingError : public ValueError {
   const std::vector<std::string>& candidates() const { return candidates_; }
 
   nlohmann::json to_json() const {
-    return {{"command", command_}, {"error", std::string(to_string(kind_))},
+    return {{"command", detail::bounded_text(command_)}, {"error", std::string(to_string(kind_))},
             {"message", what()}, {"candidates", candidates_}};
   }
 

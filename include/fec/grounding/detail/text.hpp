@@ -88,4 +88,14 @@ inline std::string words_of_identifier(std::string_view id) {
   return s;
 }
 
+/// At most `max_bytes` of a text (cut on a UTF-8 character boundary), followed by
+/// "... (N bytes)" when cut, so errors and echoes stay bounded (a 1 MB command gives a short
+/// line).
+inline std::string bounded_text(std::string_view text, std::size_t max_bytes = 160) {
+  if (text.size() <= max_bytes) return std::string(text);
+  std::size_t cut = max_bytes;
+  while (cut > 0 && (static_cast<unsigned char>(text[cut]) & 0xC0) == 0x80) --cut;
+  return std::string(text.substr(0, cut)) + "... (" + std::to_string(text.size()) + " bytes)";
+}
+
 }  // namespace fec::grounding::detail
