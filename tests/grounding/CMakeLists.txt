@@ -17,13 +17,14 @@ endif()
 # The kitchen integration test reads the analytic kitchen's headers (examples/kitchen).
 set(fec_grounding_kitchen_dir ${PROJECT_SOURCE_DIR}/examples/kitchen)
 if(NOT EXISTS ${fec_grounding_kitchen_dir}/kitchen/tasks.hpp)
-  list(FILTER srcs EXCLUDE REGEX "kitchen_integration_test\\.cpp$")
+  list(FILTER srcs EXCLUDE REGEX "(kitchen_integration|neutral_scene)_test\\.cpp$")
 endif()
 
 find_package(Threads REQUIRED)
 add_executable(fec_grounding_tests ${srcs})
 target_link_libraries(fec_grounding_tests PRIVATE fec_test_support Threads::Threads)
-target_include_directories(fec_grounding_tests PRIVATE ${fec_grounding_kitchen_dir})
+target_include_directories(fec_grounding_tests PRIVATE ${fec_grounding_kitchen_dir}
+                           ${PROJECT_SOURCE_DIR}/examples/grounding)
 target_compile_definitions(fec_grounding_tests PRIVATE
   FEC_GROUNDING_TEST_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
   FEC_KITCHEN_ONTOLOGY="${PROJECT_SOURCE_DIR}/examples/kitchen/ontology.json")

@@ -56,8 +56,9 @@ inline std::string scene_of(const std::string& task) {
 }
 
 struct Paraphrase {
-  std::string scene, task, kind, command;
+  std::string scene, task, kind, neutral, command;
   int line = 0;
+  bool fresh = false;  ///< after the "# new set" marker: written from scratch for issue 13
 };
 
 /// The paraphrase set (tests/grounding/paraphrases.tsv).
@@ -65,15 +66,19 @@ inline std::vector<Paraphrase> paraphrases() {
   std::ifstream in(std::string(FEC_GROUNDING_TEST_DIR) + "/paraphrases.tsv");
   std::vector<Paraphrase> out;
   std::string line;
+  bool fresh = false;
   for (int n = 1; std::getline(in, line); ++n) {
+    if (line.rfind("# new set", 0) == 0) fresh = true;
     if (line.empty() || line[0] == '#') continue;
     std::istringstream ss(line);
     Paraphrase p;
     std::getline(ss, p.scene, '\t');
     std::getline(ss, p.task, '\t');
     std::getline(ss, p.kind, '\t');
+    std::getline(ss, p.neutral, '\t');
     std::getline(ss, p.command);
     p.line = n;
+    p.fresh = fresh;
     out.push_back(p);
   }
   return out;

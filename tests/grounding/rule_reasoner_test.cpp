@@ -39,11 +39,13 @@ TEST(RuleReasoner, ParaphraseSetIsNotMadeOfAliases) {
     for (const auto& t : kitchen(scene).tasks)
       for (const auto& a : t.aliases) aliases.insert(detail::normalize_phrase(a));
   const auto set = fec::test::paraphrases();
-  ASSERT_GE(set.size(), 200u);
+  ASSERT_GE(set.size(), 300u);
+  EXPECT_GE(std::count_if(set.begin(), set.end(), [](const auto& p) { return p.fresh; }), 100);
   std::set<std::string> seen;
   for (const auto& p : set) {
     EXPECT_FALSE(aliases.count(detail::normalize_phrase(p.command))) << "line " << p.line << " copies an alias: " << p.command;
     EXPECT_TRUE(p.kind == "explicit" || p.kind == "stateful") << "line " << p.line;
+    EXPECT_EQ(p.neutral, p.kind == "explicit" ? "task" : "state") << "line " << p.line;
     EXPECT_TRUE(seen.insert(p.scene + "|" + p.task + "|" + p.command).second) << "line " << p.line << " repeats";
   }
 }

@@ -48,7 +48,8 @@ struct IndirectState {
 
 inline std::vector<DirectionWord> default_direction_words() {
   return {{"open", "open"},  {"opened", "open"},  {"close", "closed"}, {"shut", "closed"}, {"lit", "on"},
-          {"light up", "on"}, {"darken", "off"},  {"unlit", "off"},    {"douse", "off"},   {"turn out", "off"}};
+          {"light up", "on"}, {"darken", "off"},  {"unlit", "off"},    {"douse", "off"},   {"turn out", "off"},
+          {"put out", "off"},  {"blow out", "off"}};
 }
 
 inline std::vector<IndirectState> default_indirect_states() {
@@ -110,6 +111,13 @@ struct PhraseTable {
   /// The non-overlapping matches, scanning left to right and taking the longest phrase.
   std::vector<const Entry*> match(const std::vector<std::string>& tokens) const {
     std::vector<const Entry*> out;
+    for (const auto& [at, e] : match_at(tokens)) out.push_back(e);
+    return out;
+  }
+
+  /// The same matches with the index of their first token.
+  std::vector<std::pair<std::size_t, const Entry*>> match_at(const std::vector<std::string>& tokens) const {
+    std::vector<std::pair<std::size_t, const Entry*>> out;
     for (std::size_t i = 0; i < tokens.size();) {
       const Entry* best = nullptr;
       for (std::size_t n = std::min(longest, tokens.size() - i); n >= 1 && !best; --n) {
@@ -118,7 +126,7 @@ struct PhraseTable {
         if (auto it = entries.find(key); it != entries.end()) best = &it->second;
       }
       if (best) {
-        out.push_back(best);
+        out.emplace_back(i, best);
         i += best->tokens.size();
       } else {
         ++i;
@@ -347,7 +355,12 @@ class RuleReasoner : public Reasoner {
         }
       }
     };
-    credit_objects(rc.goal, 1.0);
+    // A word inside a multi-word verb ("switch off", "light up") is the verb, not an object.
+    std::vector<std::string> goal_objects = rc.goal;
+    for (const auto& [at, e] : motions.match_at(rc.goal))
+      if (e->tokens.size() > 1)
+        for (std::size_t k = at; k < at + e->tokens.size(); ++k) goal_objects[k].clear();
+    credit_objects(goal_objects, 1.0);
     credit_objects(rc.context, kContextWeight);
 
     std::map<std::string, double> support;

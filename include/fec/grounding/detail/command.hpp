@@ -19,8 +19,8 @@
 
 namespace fec::grounding::detail {
 
-/// The command with every balanced {...} / [...] span and every <tag> replaced by a clause
-/// break: text shaped like JSON or markup is never read as words, so an embedded
+/// The command with every balanced {...} / [...] span, every <tag> and every element
+/// <name>...</name> replaced by a clause break: text shaped like JSON or markup is never read as words, so an embedded
 /// {"task": "open_drawer"} cannot choose the task. An unbalanced bracket is kept as text.
 inline std::string strip_embedded_data(std::string_view text) {
   std::string out;
@@ -46,8 +46,16 @@ inline std::string strip_embedded_data(std::string_view text) {
       // A tag: "<" then a letter, "/" or "!" up to the next ">" on the same line.
       if (close != std::string_view::npos && i + 1 < close &&
           (std::isalpha(static_cast<unsigned char>(text[i + 1])) || text[i + 1] == '/' || text[i + 1] == '!')) {
+        // An element <name ...>...</name> goes whole: its content is markup, not words.
+        std::size_t end = close;
+        if (std::isalpha(static_cast<unsigned char>(text[i + 1]))) {
+          std::size_t n = i + 1;
+          while (n < close && (std::isalnum(static_cast<unsigned char>(text[n])) || text[n] == '_' || text[n] == '-')) ++n;
+          const std::string closing = "</" + std::string(text.substr(i + 1, n - i - 1)) + ">";
+          if (const auto c2 = text.find(closing, close); c2 != std::string_view::npos) end = c2 + closing.size() - 1;
+        }
         out += " , ";
-        i = close;
+        i = end;
         continue;
       }
     }
@@ -93,6 +101,10 @@ inline std::vector<RawWord> split_words(std::string_view text) {
         push("is");
         return;
       }
+      if (tail == "s") {  // "drawer's": possessive, or "is" before a state word (decided below)
+        push(w);
+        return;
+      }
       if (tail == "re") {
         push(head);
         push("are");
@@ -123,6 +135,22 @@ inline std::vector<RawWord> split_words(std::string_view text) {
     }
   }
   flush();
+  // "the drawer's open" reads as "the drawer is open"; "the drawer's handle" as "drawers handle".
+  static constexpr std::string_view kStateWords[] = {"open", "closed", "shut", "on", "off", "lit", "out", "in",
+                                                     "already", "still", "not", "too", "dark", "bright", "stuck"};
+  for (std::size_t i = 0; i < out.size(); ++i) {
+    auto& w = out[i].text;
+    if (w.size() < 3 || w.compare(w.size() - 2, 2, "'s") != 0) continue;
+    const std::string head = w.substr(0, w.size() - 2);
+    if (i + 1 < out.size() && out[i + 1].clause == out[i].clause &&
+        std::find(std::begin(kStateWords), std::end(kStateWords), out[i + 1].text) != std::end(kStateWords)) {
+      const int clause = out[i].clause;
+      w = head;
+      out.insert(out.begin() + static_cast<std::ptrdiff_t>(i + 1), RawWord{"is", clause});
+    } else {
+      w = head + "s";
+    }
+  }
   // "the bulb that is lit": the relative clause after "that" / "which" describes the state.
   for (std::size_t i = 0; i + 1 < out.size(); ++i)
     if ((out[i].text == "that" || out[i].text == "which") &&
@@ -199,18 +227,27 @@ inline std::string correct_word(const std::string& w, const std::set<std::string
   if (std::any_of(w.begin(), w.end(), [](char c) { return std::isdigit(static_cast<unsigned char>(c)); })) return w;
   const std::string ws = stem(w);
   if (stems.count(ws)) return w;
-  std::string found, found_stem;
+  // Candidates by stem; a dropped letter is the commonest slip, so when several stems fit,
+  // the one target longer than the word wins if it is the only one ("drawr": "drawer", not
+  // "draw"); otherwise the word is left alone.
+  std::vector<std::string> found, found_stems;
   for (const auto& v : vocabulary) {
     if (v.size() < 4) continue;
     const std::string vs = stem(v);
-    if (vs == found_stem) continue;
+    if (std::find(found_stems.begin(), found_stems.end(), vs) != found_stems.end()) continue;
     if (edit_distance(w, v, 1) == 1 || edit_distance(ws, vs, 1) == 1) {
-      if (!found.empty()) return w;  // two different targets: not a safe correction
-      found = v;
-      found_stem = vs;
+      found.push_back(v);
+      found_stems.push_back(vs);
     }
   }
-  return found.empty() ? w : found;
+  if (found.size() == 1) return found.front();
+  std::string longer;
+  for (const auto& v : found)
+    if (v.size() > w.size()) {
+      if (!longer.empty()) return w;
+      longer = v;
+    }
+  return longer.empty() ? w : longer;
 }
 
 }  // namespace fec::grounding::detail
