@@ -2,9 +2,14 @@
 //
 // Reads commands from standard input, one per line, grounds each in the kitchen ontology
 // initialised from a scene state, and prints one JSON TaskSpec per line on standard output.
-// A command that cannot be grounded prints one JSON object on standard error:
-//   {"command": "...", "error": "ambiguous", "message": "...", "candidates": [...]}
-// Exit status: 0 when every command was grounded, 1 when some were not, 2 on a setup error.
+// A command that cannot be grounded prints one JSON object on standard error (or, with
+// --errors-to-stdout, on standard output in input order):
+//   {"line": 3, "command": "...", "command_bytes": 17, "error": "ambiguous", "message": "...", "candidates": [...]}
+// The echoed command is cut to --max-echo bytes, so a 1 MB line gives a short error line.
+// --grounding prints {"line", "command", "spec", "source", ...} per success; --explain adds
+// the rule reasoner's reading (matched words, direction, conditions checked).
+// Exit status: 0 when every command was grounded, 1 when some were not, 2 on a setup or
+// usage error (an unknown flag included), with a JSON object on standard error.
 //
 //   echo "open the drawer" | fec-ground --seed open_drawer:3
 //   fec-ground --state scene.json --reasoner http --endpoint http://127.0.0.1:8080/v1/chat/completions < cmds.txt
@@ -30,6 +35,11 @@ void print_error(const json& j) {
   std::cerr.flush();
 }
 
+void print_line(std::ostream& out, const json& j) {
+  out << detail::safe_dump(j) << '\n';
+  out.flush();
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -37,7 +47,8 @@ int main(int argc, char** argv) {
   std::string ontology_path = FEC_KITCHEN_ONTOLOGY;
   std::string state_path, seed, reasoner_name = "rule", easing_name;
   std::optional<int> frames;
-  bool print_grounding = false;
+  bool print_grounding = false, errors_to_stdout = false, explain = false;
+  std::size_t max_echo = 160;
 #if defined(FEC_HAS_CURL) && FEC_HAS_CURL
   HttpReasonerOptions http;
 #endif
@@ -48,7 +59,15 @@ int main(int argc, char** argv) {
   app.add_option("--reasoner", reasoner_name, "rule or http")->check(CLI::IsMember({"rule", "http"}))->capture_default_str();
   app.add_option("--frames", frames, "rollout frames T (default: the ontology's, 16)");
   app.add_option("--easing", easing_name, "linear, smoothstep, min_jerk or cosine (default: the ontology's)");
-  app.add_flag("--grounding", print_grounding, "print {spec, source, ...} per line instead of the bare spec");
+  app.add_flag("--grounding", print_grounding,
+               "print {line, command, spec, source, ...} per line instead of the bare spec");
+  app.add_flag("--errors-to-stdout", errors_to_stdout,
+               "write failures to stdout too: one stream, in input order");
+  app.add_flag("--explain", explain,
+               "add \"explain\": why the task was chosen (matched words, direction, conditions checked)");
+  app.add_option("--max-echo", max_echo, "bytes of the command echoed in output and errors")
+      ->check(CLI::Range(std::size_t{16}, std::size_t{1} << 20))
+      ->capture_default_str();
 #if defined(FEC_HAS_CURL) && FEC_HAS_CURL
   app.add_option("--endpoint", http.endpoint, "chat-completions URL")->capture_default_str();
   app.add_option("--model", http.model, "model name")->capture_default_str();
@@ -56,7 +75,18 @@ int main(int argc, char** argv) {
   app.add_option("--timeout-ms", http.timeout_ms, "per-request timeout")->capture_default_str();
   app.add_option("--retries", http.max_retries, "retries after the first attempt")->capture_default_str();
 #endif
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    print_error({{"error", "usage"}, {"message", std::string("fec-ground: ") + e.what() + "; see --help"}});
+    return 2;
+  }
 
   std::unique_ptr<Reasoner> reasoner;
   Ontology ontology;
@@ -84,21 +114,41 @@ int main(int argc, char** argv) {
     return 2;
   }
 
+  const RuleReasoner explainer(RuleReasonerOptions{.spec = {frames, easing_name.empty() ? std::nullopt
+                                                                    : std::optional(easing_from_name(easing_name))}});
+  std::ostream& errors = errors_to_stdout ? std::cout : std::cerr;
   int failed = 0;
+  long line_number = 0;
   std::string line;
   while (std::getline(std::cin, line)) {
+    ++line_number;
     if (!line.empty() && line.back() == '\r') line.pop_back();
     if (line.find_first_not_of(" \t") == std::string::npos) continue;
+    const std::string echo = detail::bounded_text(line, max_echo);
+    auto with_explain = [&](json j) {
+      if (explain) j["explain"] = explainer.explain(line, ontology);
+      return j;
+    };
     try {
       const Grounding g = reasoner->ground(line, ontology);
-      std::cout << detail::safe_dump(print_grounding ? g.to_json() : g.spec.to_json()) << '\n';
-      std::cout.flush();
+      json out = g.spec.to_json();
+      if (print_grounding || explain) {
+        out = g.to_json();
+        out["line"] = line_number;
+        out["command"] = echo;
+      }
+      print_line(std::cout, with_explain(std::move(out)));
     } catch (const GroundingError& e) {
       ++failed;
-      print_error(e.to_json());
+      print_line(errors, with_explain({{"line", line_number}, {"command", echo}, {"command_bytes", line.size()},
+                                       {"error", std::string(to_string(e.kind()))},
+                                       {"message", detail::bounded_text(e.what(), 4 * max_echo + 512)},
+                                       {"candidates", e.candidates()}}));
     } catch (const std::exception& e) {
       ++failed;
-      print_error({{"command", line}, {"error", "error"}, {"message", e.what()}, {"candidates", json::array()}});
+      print_line(errors, with_explain({{"line", line_number}, {"command", echo}, {"command_bytes", line.size()},
+                                       {"error", "error"}, {"message", detail::bounded_text(e.what(), 4 * max_echo + 512)},
+                                       {"candidates", json::array()}}));
     }
   }
   return failed == 0 ? 0 : 1;

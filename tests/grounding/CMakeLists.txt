@@ -34,3 +34,10 @@ if(fec_grounding_curl)
 endif()
 fec_test_setup(fec_grounding_tests)
 gtest_discover_tests(fec_grounding_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS grounding)
+
+# fec-ground's command-line contract (exit codes, line numbers, one stream, bounded echo,
+# --explain); the program is built with the examples, so the test exists only with them.
+if(FEC_BUILD_EXAMPLES)
+  add_test(NAME fec_ground_cli COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/fec_ground_cli_test.sh $<TARGET_FILE:fec-ground>)
+  set_tests_properties(fec_ground_cli PROPERTIES LABELS grounding)
+endif()
