@@ -119,6 +119,10 @@ TEST(CommandReading, PolarityWinsOverTheState) {
     EXPECT_EQ(ground_task(r, cmd, lit), "error:precondition") << cmd;
   // A command that states no direction is still settled by the state.
   EXPECT_EQ(ground_task(r, "toggle the light switch", lit), "turn_off_lightbulb");
+  // A negated direction word is not the goal.
+  EXPECT_EQ(ground_task(r, "don't open the drawer, close it", closed), "error:precondition");
+  EXPECT_EQ(ground_task(r, "do not open the drawer, shut it",
+                        o.initialise(state_for("calvin", "close_drawer", true))), "close_drawer");
   // Both directions stated: refused rather than chosen by the state.
   EXPECT_EQ(ground_task(r, "open and close the drawer", closed), "error:ambiguous");
 }

@@ -141,6 +141,7 @@ struct ReadCommand {
   std::vector<std::string> goal, context;  ///< stemmed tokens of goal and context clauses
   std::vector<std::string> context_text;   ///< the context clauses, as words
   std::vector<std::string> described;      ///< state words read as description ("the open drawer")
+  std::vector<std::string> negated;        ///< words after a negation ("don't open it"), not read
   std::vector<std::pair<std::string, std::string>> corrections;  ///< typo -> vocabulary word
   bool dropped_markup = false;
   bool light_verb = false;  ///< "light" used as a verb ("light the lamp")
@@ -297,6 +298,17 @@ class RuleReasoner : public Reasoner {
         rc.described.push_back(w.text);
         rc.context.push_back(st);
         continue;
+      }
+      // "don't open it": a negated direction word is not the goal.
+      if (!ctx && i > 0) {
+        std::size_t k = i;
+        while (k-- > 0 && words[k].clause == w.clause && detail::is_filler(words[k].text)) {}
+        if (k < i && words[k].clause == w.clause &&
+            (words[k].text == "dont" || words[k].text == "not" || words[k].text == "never" ||
+             words[k].text == "doesnt" || words[k].text == "without")) {
+          rc.negated.push_back(w.text);
+          continue;
+        }
       }
       if (!ctx && w.text == "light") {
         // "light" as a verb: first word of its clause, or after "to" ("to light the lamp").
@@ -484,6 +496,7 @@ class RuleReasoner : public Reasoner {
     ex["goal_words"] = rc.goal;
     ex["context"] = rc.context_text;
     ex["described"] = rc.described;
+    ex["negated"] = rc.negated;
     ex["candidates"] = nlohmann::json::array();
     for (const auto& s : scores)
       if (s.object > 0.0 || s.alias)
