@@ -134,6 +134,9 @@ TEST(CommandReading, StatedContextIsNotTheGoal) {
   EXPECT_EQ(ground_task(r, "the drawer is open, please shut it", open), "close_drawer");
   EXPECT_EQ(ground_task(r, "since the drawer is open, close it", open), "close_drawer");
   EXPECT_EQ(ground_task(r, "the drawer's open, push it closed", open), "close_drawer");
+  // Narration of what happened is context too.
+  EXPECT_EQ(ground_task(r, "someone left the drawer open, close it", open), "close_drawer");
+  EXPECT_EQ(ground_task(r, "you opened the drawer earlier, please shut it", open), "close_drawer");
   // A context clause alone asks for the opposite of the state it describes.
   EXPECT_EQ(ground_task(r, "the drawer is open", open), "close_drawer");
   const Ontology dark = o.initialise(fec::test::default_state("calvin"));

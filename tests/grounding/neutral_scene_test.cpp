@@ -26,7 +26,6 @@ struct Outcome {
   std::string task;                 // grounded task, empty on error
   GroundingErrorKind kind{};        // on error
   std::vector<std::string> named;   // candidates on error
-  bool corrected = false;           // the reader corrected a typo
 };
 
 Outcome run(const RuleReasoner& r, const std::string& cmd, const Ontology& oi) {
@@ -37,7 +36,6 @@ Outcome run(const RuleReasoner& r, const std::string& cmd, const Ontology& oi) {
     o.kind = e.kind();
     o.named = e.candidates();
   }
-  o.corrected = !r.explain(cmd, oi)["corrections"].empty();
   return o;
 }
 
@@ -73,11 +71,13 @@ TEST(NeutralScenes, PolarityNeverFlipsAndAccuracyHolds) {
   for (const auto& p : fec::test::paraphrases()) {
     const Ontology& o = p.scene == "calvin" ? calvin : robocasa;
     // The task's own seeded initial state: the expected task must come out.
-    bool own_all = true, corrected = false;
+    bool own_all = true;
+    // Typo corrections depend on the words only, not on the state.
+    const bool corrected = !r.explain(p.command, o.initialise(fec::examples::kitchen_seed_state(p.task + ":0")))
+                                ["corrections"].empty();
     for (int seed = 0; seed < kOwnSeeds; ++seed) {
       const Ontology oi = o.initialise(fec::examples::kitchen_seed_state(p.task + ":" + std::to_string(seed)));
       const Outcome out = run(r, p.command, oi);
-      corrected = corrected || out.corrected;
       ++own_total;
       if (out.task == p.task) {
         ++own_right;

@@ -279,6 +279,21 @@ class RuleReasoner : public Reasoner {
         }
       }
     }
+    // Narration ("someone left the drawer open", "you opened it") tells what happened: context.
+    for (int c = 0; c < clauses; ++c) {
+      static constexpr std::string_view kSubjects[] = {"someone", "somebody", "you", "i", "we", "they", "he", "she",
+                                                       "it", "who", "everyone", "nobody"};
+      static constexpr std::string_view kPast[] = {"left", "got", "forgot", "kept", "was", "were"};
+      std::vector<const detail::RawWord*> cw;
+      for (const auto& w : words)
+        if (w.clause == c) cw.push_back(&w);
+      if (cw.size() < 3 || std::find(std::begin(kSubjects), std::end(kSubjects), cw[0]->text) == std::end(kSubjects))
+        continue;
+      const std::string& v = cw[1]->text;
+      const bool past = (v.size() > 4 && v.compare(v.size() - 2, 2, "ed") == 0 && v != "need") ||
+                        std::find(std::begin(kPast), std::end(kPast), v) != std::end(kPast);
+      if (past) is_context[static_cast<std::size_t>(c)] = true;
+    }
     static constexpr std::string_view kDeterminers[] = {"the", "that", "this", "a", "an", "your", "my"};
     static constexpr std::string_view kStateAdjectives[] = {"open", "opened", "closed", "shut", "lit", "unlit",
                                                             "glowing", "extended", "dark", "bright"};
