@@ -107,6 +107,35 @@ TEST_F(HttpReasonerTest, ModelAnswersWhatTheRulesCannot) {
   EXPECT_EQ(g.spec.task, "open_drawer");
 }
 
+// Issue 13: a valid answer of the other direction is refused like any other bad answer; here
+// the rules then report that the asked-for task cannot run (the drawer is closed).
+TEST_F(HttpReasonerTest, AnswerOfTheOppositeDirectionIsRefused) {
+  try {
+    ground_with(HttpReply{200, envelope(good_.to_json().dump())}, "please close the drawer");
+    FAIL() << "expected the rules' precondition error";
+  } catch (const GroundingError& e) {
+    EXPECT_EQ(e.kind(), GroundingErrorKind::precondition);
+    EXPECT_EQ(e.candidates(), std::vector<std::string>{"close_drawer"});
+  }
+  // The LED is on, the bulb off: "turn on the lamp" answered with turn_off_led (which could
+  // run) is refused and the rules answer with the bulb, saying why.
+  auto s = fec::test::default_state("calvin");
+  s.lights["led"] = true;
+  oi_ = fec::test::kitchen("calvin").initialise(s);
+  const auto wrong = canonical_spec(oi_, *oi_.find_task("turn_off_led"));
+  ASSERT_NO_THROW(check_spec(wrong, oi_));
+  const Grounding g = ground_with(HttpReply{200, envelope(wrong.to_json().dump())}, "turn on the lamp");
+  EXPECT_EQ(g.source, "rule_fallback");
+  EXPECT_EQ(g.spec.task, "turn_on_lightbulb");
+  EXPECT_NE(g.fallback_reason.find("goes against the direction"), std::string::npos) << g.fallback_reason;
+  const Grounding ok = ground_with(HttpReply{200, envelope(canonical_spec(oi_, *oi_.find_task("turn_on_lightbulb"))
+                                                               .to_json().dump())}, "turn on the lamp");
+  EXPECT_EQ(ok.source, "http");  // the asked-for direction is taken
+  EXPECT_EQ(RuleReasoner().words_against("please close the drawer", "open_drawer", oi_),
+            std::vector<std::string>{"clos"});
+  EXPECT_TRUE(RuleReasoner().words_against("please close the drawer", "close_drawer", oi_).empty());
+}
+
 TEST_F(HttpReasonerTest, NoApiKeyNoAuthorizationHeader) {
   ::unsetenv("FEC_GROUNDING_TEST_API_KEY");
   LoopbackServer server([&](const HttpRequest&, int) { return HttpReply{200, envelope(good_.to_json().dump())}; });

@@ -231,6 +231,13 @@ class HttpReasoner : public Reasoner {
       try {
         TaskSpec spec = TaskSpec::from_json(*ex.content);
         check_spec(spec, ontology);
+        // Polarity (issue 13): never the other direction of what the command states.
+        if (const auto against = rule_.words_against(command, spec.task, ontology); !against.empty()) {
+          std::string words;
+          for (const auto& w : against) words += (words.empty() ? "" : ", ") + w;
+          fail<ValueError>("HttpReasoner::ground(): task ", spec.task,
+                           " goes against the direction the command states (", words, ")");
+        }
         Grounding g;
         g.spec = std::move(spec);
         g.source = name();

@@ -201,6 +201,15 @@ class RuleReasoner : public Reasoner {
     return e;
   }
 
+  /// The words of `command` that ask for the other direction of `task` (empty when the command
+  /// states none against it): how another reasoner's answer is held to the same polarity rule.
+  std::vector<std::string> words_against(std::string_view command, std::string_view task,
+                                         const Ontology& ontology) const {
+    for (const auto& s : score(command, ontology))
+      if (s.task == task && s.contrary > s.toward) return s.against_words;
+    return {};
+  }
+
   const RuleReasonerOptions& options() const { return options_; }
 
  private:
