@@ -80,13 +80,17 @@ void for_each_tap_row(const ConvGeometry& g, index_t kd, index_t kh, index_t kw,
   if (p1 <= p0 || OW <= 0) return;
   const index_t off_w = kw * g.dilation[2] - g.padding[2];
   const auto [lo, hi] = valid_range(OW, W, g.stride[2], off_w);
-  for (index_t r = p0 / OW; r * OW < p1; ++r) {
+  index_t r = p0 / OW, od = r / OH, oh = r % OH;  // (od, oh) advance with r: no division per row
+  for (; r * OW < p1; ++r) {
     const index_t a = std::max<index_t>(p0 - r * OW, 0), b = std::min<index_t>(p1 - r * OW, OW);
-    const index_t od = r / OH, oh = r % OH;
     const index_t id = od * g.stride[0] - g.padding[0] + kd * g.dilation[0];
     const index_t ih = oh * g.stride[1] - g.padding[1] + kh * g.dilation[1];
     const bool inside = id >= 0 && id < D && ih >= 0 && ih < H;
     row_fn(r * OW + a - p0, inside ? plane + (id * H + ih) * W : nullptr, off_w, a, b, lo, hi);
+    if (++oh == OH) {
+      oh = 0;
+      ++od;
+    }
   }
 }
 
