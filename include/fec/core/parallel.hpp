@@ -68,6 +68,15 @@ inline void set_num_threads(int n) {
 #endif
 }
 
+/// This thread's index in the innermost parallel region (0 outside one, or without OpenMP).
+inline int thread_index() {
+#if defined(FEC_HAS_OPENMP)
+  return omp_get_thread_num();
+#else
+  return 0;
+#endif
+}
+
 /// True inside a parallel_for body (kernels called from there stay serial: no nesting).
 inline bool in_parallel_region() {
 #if defined(FEC_HAS_OPENMP)

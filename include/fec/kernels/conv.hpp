@@ -203,23 +203,28 @@ void conv_backward(const ConvGeometry& g, const T* x, const T* w, const T* dy, T
       }
     }
   };
-  // Waves of `workers` samples, one per worker, then their partials added to dw in sample
-  // order. One worker: one sample at a time, outside a parallel region, so the GEMMs and
-  // column transforms thread inside it.
+  // Waves of samples run in parallel, each sample's weight gradient in a partial of its own,
+  // then the partials are added to dw in sample order: dw = ((dw_0 + dw_1) + dw_2) + ...
+  // whatever the wave size, so the bits do not depend on the thread count. A wave holds as
+  // many samples as the workspace limit allows partials for (at least one per worker), so a
+  // batch of small samples enters few parallel regions. One worker: one sample at a time,
+  // outside a parallel region, so the GEMMs and column transforms thread inside it.
   const index_t col_elems = direct ? 0 : col_rows * block;
   const bool partials = dw && g.batch > 1;
-  std::vector<Tensor<T>> ws(static_cast<std::size_t>(workers)), partial(partials ? static_cast<std::size_t>(workers) : 0);
-  for (index_t i = 0; i < workers; ++i) {
-    if (!direct) ws[i] = Tensor<T>::empty({col_elems});
-    if (partials) partial[i] = Tensor<T>::empty({wsize});
-  }
-  for (index_t n0 = 0; n0 < g.batch; n0 += workers) {
-    const index_t n1 = std::min(g.batch, n0 + workers);
+  const std::size_t partial_bytes = sizeof(T) * static_cast<std::size_t>(std::max<index_t>(wsize, 1));
+  const index_t wave = workers < 2 ? 1
+                                   : std::clamp<index_t>(static_cast<index_t>(conv_workspace_limit() / partial_bytes),
+                                                         workers, g.batch);
+  std::vector<Tensor<T>> ws(static_cast<std::size_t>(workers)), partial(partials ? static_cast<std::size_t>(wave) : 0);
+  if (!direct)
+    for (auto& t : ws) t = Tensor<T>::empty({col_elems});
+  for (auto& t : partial) t = Tensor<T>::empty({wsize});
+  for (index_t n0 = 0; n0 < g.batch; n0 += wave) {
+    const index_t n1 = std::min(g.batch, n0 + wave);
     parallel_for(n0, n1, 1, [&](index_t lo, index_t hi) {
-      for (index_t n = lo; n < hi; ++n) {
-        const std::size_t slot = static_cast<std::size_t>(n - n0);
-        sample(n, direct ? nullptr : ws[slot].data(), dw ? (n == 0 ? dw : partial[slot].data()) : nullptr);
-      }
+      T* wsp = direct ? nullptr : ws[workers < 2 ? 0 : static_cast<std::size_t>(thread_index())].data();
+      for (index_t n = lo; n < hi; ++n)
+        sample(n, wsp, dw ? (n == 0 ? dw : partial[static_cast<std::size_t>(n - n0)].data()) : nullptr);
     });
     if (!partials) continue;
     parallel_for(0, wsize, 4096, [&](index_t i0, index_t i1) {
