@@ -119,10 +119,12 @@ struct LayerNormResult {
   Tensor<T> rstd;
 };
 
-/// torch.native_layer_norm: layer_norm that also returns the statistics it used.
+namespace ops::detail {
+
+/// layer_norm's checks, and its rows as a grouped-norm view (one group per row).
 template <std::floating_point T>
-LayerNormResult<T> native_layer_norm(const Var<T>& x, const Shape& normalized_shape, ops::detail::VarPtr<T> weight = nullptr,
-                                     ops::detail::VarPtr<T> bias = nullptr, double eps = 1e-5) {
+kernels::GroupedNormView layer_norm_view(const Var<T>& x, const Shape& normalized_shape, const Var<T>* weight,
+                                         const Var<T>* bias, double eps) {
   const index_t d = ops::detail::check_trailing(x, normalized_shape, "layer_norm()");
   FEC_CHECK(eps >= 0, ValueError, "layer_norm(): eps must be >= 0, got ", eps);
   for (const Var<T>* p : {weight, bias})
@@ -130,6 +132,16 @@ LayerNormResult<T> native_layer_norm(const Var<T>& x, const Shape& normalized_sh
       FEC_CHECK(p->shape() == normalized_shape, ShapeError, "layer_norm(): weight and bias must have shape ",
                 to_string(normalized_shape), ", got ", to_string(p->shape()));
   const kernels::GroupedNormView v{.n = d > 0 ? x.numel() / d : 0, .groups = 1, .per_group = d, .inner = 1};
+  return v;
+}
+
+}  // namespace ops::detail
+
+/// torch.native_layer_norm: layer_norm that also returns the statistics it used.
+template <std::floating_point T>
+LayerNormResult<T> native_layer_norm(const Var<T>& x, const Shape& normalized_shape, ops::detail::VarPtr<T> weight = nullptr,
+                                     ops::detail::VarPtr<T> bias = nullptr, double eps = 1e-5) {
+  const kernels::GroupedNormView v = ops::detail::layer_norm_view(x, normalized_shape, weight, bias, eps);
   LayerNormResult<T> r;
   r.out = ops::detail::grouped_norm(x, weight, bias, v, eps, "layer_norm", &r.mean, &r.rstd);
   Shape stat_shape = x.shape();
@@ -149,13 +161,7 @@ LayerNormResult<T> native_layer_norm(const Var<T>& x, const Shape& normalized_sh
 template <std::floating_point T>
 Var<T> layer_norm(const Var<T>& x, const Shape& normalized_shape, ops::detail::VarPtr<T> weight = nullptr,
                   ops::detail::VarPtr<T> bias = nullptr, double eps = 1e-5) {
-  const index_t d = ops::detail::check_trailing(x, normalized_shape, "layer_norm()");
-  FEC_CHECK(eps >= 0, ValueError, "layer_norm(): eps must be >= 0, got ", eps);
-  for (const Var<T>* p : {weight, bias})
-    if (p)
-      FEC_CHECK(p->shape() == normalized_shape, ShapeError, "layer_norm(): weight and bias must have shape ",
-                to_string(normalized_shape), ", got ", to_string(p->shape()));
-  const kernels::GroupedNormView v{.n = d > 0 ? x.numel() / d : 0, .groups = 1, .per_group = d, .inner = 1};
+  const kernels::GroupedNormView v = ops::detail::layer_norm_view(x, normalized_shape, weight, bias, eps);
   return ops::detail::grouped_norm(x, weight, bias, v, eps, "layer_norm");
 }
 template <std::floating_point T>
