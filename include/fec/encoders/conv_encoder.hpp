@@ -1,7 +1,9 @@
 // fec/encoders/conv_encoder.hpp: a small convolutional frame encoder for fast CPU runs
 // (the kitchen experiments at 64x64). `depth` stages of [3x3 conv stride 2, GroupNorm,
-// ReLU] with the channel count doubling from `width` (capped at `max_width`), then global
-// average pooling and a Linear to `embedding_dim`. Same FrameEncoder concept as ResNet18.
+// ReLU] with the channel count doubling from `width` (capped at `max_width`), then adaptive
+// average pooling to a `pool_size` x `pool_size` grid (1: global average pooling) and a Linear
+// to `embedding_dim`. A grid above 1 keeps where things are in the frame, which a frozen,
+// untrained encoder otherwise averages away. Same FrameEncoder concept as ResNet18.
 // Inputs in [0, 1] are centred to [-1, 1] first.
 #pragma once
 
@@ -25,6 +27,7 @@ struct ConvEncoderOptions {
   index_t max_width = 128;
   index_t embedding_dim = 128;  ///< d_e
   index_t groups = 4;          ///< GroupNorm groups (0: no normalisation)
+  index_t pool_size = 1;       ///< the last stage is average-pooled to pool_size x pool_size cells
 };
 
 template <std::floating_point T = float>
@@ -37,6 +40,7 @@ class ConvEncoder : public nn::Module {
     FEC_CHECK(opt.in_channels > 0 && opt.width > 0 && opt.depth > 0 && opt.embedding_dim > 0, ValueError,
               "ConvEncoder: in_channels, width, depth and embedding_dim must be positive, got ", opt.in_channels, ", ",
               opt.width, ", ", opt.depth, ", ", opt.embedding_dim);
+    FEC_CHECK(opt.pool_size >= 1, ValueError, "ConvEncoder: pool_size must be >= 1, got ", opt.pool_size);
     index_t in = opt.in_channels, ch = opt.width;
     for (index_t s = 0; s < opt.depth; ++s) {
       FEC_CHECK(opt.groups == 0 || ch % opt.groups == 0, ValueError, "ConvEncoder: ", opt.groups,
@@ -46,7 +50,7 @@ class ConvEncoder : public nn::Module {
       in = ch;
       ch = std::min(ch * 2, opt.max_width);
     }
-    head_ = nn::Linear<T>({.in = in, .out = opt.embedding_dim}, gen);
+    head_ = nn::Linear<T>({.in = in * opt.pool_size * opt.pool_size, .out = opt.embedding_dim}, gen);
   }
 
   /// frames [N, C, H, W] in [0, 1] -> [N, embedding_dim]
@@ -62,7 +66,7 @@ class ConvEncoder : public nn::Module {
       if (!norms_.empty()) y = norms_[s](y);
       y = relu(y);
     }
-    return head_(flatten(adaptive_avg_pool2d(y, {1, 1}), 1));
+    return head_(flatten(adaptive_avg_pool2d(y, {options_.pool_size, options_.pool_size}), 1));
   }
   Var<T> operator()(const Var<T>& x) { return forward(x); }
 

@@ -1,0 +1,68 @@
+// fec/core/progress.hpp: a one-line progress bar for long loops (training epochs, rollouts).
+//
+//   ProgressBar bar("epoch 3/80", total_batches);
+//   bar.update(done, "loss 0.0123");   // redraws at most every 0.1 s
+//   bar.finish("loss 0.0120");
+//
+// On a terminal it redraws one line with '\r'; otherwise (a log file, CI) it prints only the
+// finished line, so logs stay one line per bar. The rate is items per second since the start.
+#pragma once
+
+#include <chrono>
+#include <cstdio>
+#include <string>
+#include <string_view>
+#include <unistd.h>
+
+namespace fec {
+
+class ProgressBar {
+ public:
+  ProgressBar(std::string label, long total, std::FILE* out = stderr, bool enabled = true)
+      : label_(std::move(label)), total_(total > 0 ? total : 1), out_(out), enabled_(enabled && out != nullptr),
+        tty_(enabled_ && ::isatty(::fileno(out)) != 0), start_(clock::now()), last_draw_(start_) {}
+
+  /// `done` of `total` items finished; `status` is shown after the bar (e.g. the loss).
+  void update(long done, std::string_view status = {}) {
+    if (!tty_) return;
+    const auto now = clock::now();
+    if (done < total_ && now - last_draw_ < std::chrono::milliseconds(100)) return;
+    last_draw_ = now;
+    draw(done, status, false);
+  }
+
+  /// Prints the final line (on a terminal, over the bar) and ends it.
+  void finish(std::string_view status = {}) {
+    if (!enabled_ || finished_) return;
+    finished_ = true;
+    draw(total_, status, true);
+  }
+
+  double seconds() const { return std::chrono::duration<double>(clock::now() - start_).count(); }
+
+ private:
+  using clock = std::chrono::steady_clock;
+
+  void draw(long done, std::string_view status, bool last) {
+    constexpr int width = 24;
+    const double frac = double(done) / double(total_);
+    const int filled = static_cast<int>(frac * width + 0.5);
+    std::string bar(static_cast<std::size_t>(filled), '#');
+    bar.append(static_cast<std::size_t>(width - filled), '.');
+    const double secs = seconds();
+    const double rate = secs > 0 ? double(done) / secs : 0.0;
+    const std::string text(status);
+    std::fprintf(out_, "%s%s [%s] %3d%% %.0f/s %.1fs %s%s", tty_ ? "\r" : "", label_.c_str(), bar.c_str(),
+                 static_cast<int>(frac * 100 + 0.5), rate, secs, text.c_str(), last ? "\n" : "\033[K");
+    std::fflush(out_);
+  }
+
+  std::string label_;
+  long total_;
+  std::FILE* out_;
+  bool enabled_, tty_;
+  bool finished_ = false;
+  clock::time_point start_, last_draw_;
+};
+
+}  // namespace fec

@@ -1,0 +1,114 @@
+// tests/kitchen/bc_test.cpp: the kitchen's side of BC (kitchen/bc.hpp): an episode as a
+// BCDemo (frames in [0, 1] channel-first, proprioception, actions), the controller's history
+// and future indexing, and refused policies and futures.
+#include <gtest/gtest.h>
+
+#include "fec/encoders/conv_encoder.hpp"
+#include "kitchen/bc.hpp"
+#include "support/expect_error.hpp"
+
+namespace FEC_TEST_UNIT {
+
+using fec::index_t;
+using fec::Tensor;
+using fec::Var;
+using Encoder = fec::encoders::ConvEncoder<float>;
+using Policy = fec::policy::BCPolicy<Encoder>;
+namespace kitchen = fec::kitchen;
+using fec::testing::throws_with;
+
+Policy small_policy(index_t proprio = kitchen::kProprioDim, bool future = true) {
+  fec::Generator gen(0);
+  Encoder e({.in_channels = 3, .width = 4, .depth = 3, .max_width = 8, .embedding_dim = 6, .groups = 0, .pool_size = 2},
+            gen);
+  fec::policy::BCPolicyOptions o;
+  o.history = 3;
+  o.proprio_dim = proprio;
+  o.use_future = future;
+  o.future = {.frames = 4, .bins = 2, .cond_dim = 5};
+  o.num_tasks = 2;
+  o.hidden = {16};
+  o.obs_dim = 8;
+  return Policy(std::move(e), o, gen);
+}
+
+kitchen::RecordOptions small_record() { return {.width = 16, .height = 16}; }
+
+TEST(KitchenBC, EpisodeAsDemonstration) {
+  const kitchen::Episode ep = kitchen::record_episode(kitchen::TaskId::turn_on_led, 3, small_record());
+  ASSERT_TRUE(ep.succeeded());
+  const auto d = kitchen::to_bc_demo(ep, 1);
+  const index_t n = ep.steps() + 1;
+  ASSERT_EQ(d.frames.shape(), fec::Shape({n, 1, 3, 16, 16}));
+  ASSERT_EQ(d.proprio.shape(), fec::Shape({n, kitchen::kProprioDim}));
+  ASSERT_EQ(d.actions.shape(), fec::Shape({n - 1, 7}));
+  EXPECT_EQ(d.task, 1);
+  // channel-first, scaled to [0, 1]
+  const auto* px = ep.frames[2].pixel(5, 9);
+  for (int c = 0; c < 3; ++c) EXPECT_FLOAT_EQ(d.frames.at({2, 0, c, 9, 5}), px[c] / 255.0f);
+  EXPECT_FLOAT_EQ(d.proprio.at({4, 0}), float(ep.states[4].ee.position.x()));
+  EXPECT_FLOAT_EQ(d.proprio.at({4, 6}), float(ep.states[4].ee.opening));
+  EXPECT_FLOAT_EQ(d.actions.at({3, 6}), float(ep.actions[3][6]));
+  // It fits a dataset of a policy with the kitchen's sizes and is refused by another.
+  Policy p = small_policy();
+  fec::policy::BCDataset<float> data(p);
+  data.add(p, d);
+  EXPECT_EQ(data.num_samples(), ep.steps());
+  Policy q = small_policy(5);
+  fec::policy::BCDataset<float> other(q);
+  EXPECT_TRUE(throws_with<fec::ShapeError>([&] { other.add(q, d); }, {"proprioception [", ", 5]"}));
+}
+
+TEST(KitchenBC, ControllerKeepsTheHistoryAndReadsTheFuture) {
+  Policy p = small_policy();
+  const kitchen::Episode demo = kitchen::record_episode(kitchen::TaskId::open_drawer, 5, small_record());
+  kitchen::KitchenEnv env({.task = "open_drawer", .render = true, .width = 16, .height = 16});
+  kitchen::BCController<Policy> c(p, 0);
+  const auto& first = env.reset(5);
+  c.begin(first, fec::conditioning::FutureCondition::gt_future, &demo);
+  const auto& d0 = c.decide(0);
+  EXPECT_EQ(d0.features.shape(), fec::Shape({1, 16}));
+  EXPECT_EQ(d0.g.shape(), fec::Shape({1, 5}));
+  EXPECT_EQ(d0.action.shape(), fec::Shape({1, 7}));
+  // Reset from the same seed: the first observation is the demonstration's first frame, so the
+  // decision equals the policy's on a batch built by the dataset for step 0.
+  fec::policy::BCDataset<float> data(p);
+  data.add(p, kitchen::to_bc_demo(demo, 0));
+  auto batch = data.make_batch(1);
+  const std::vector<fec::policy::BCSample> s{{0, 0}};
+  data.fill(s, batch);
+  fec::NoGradGuard ng;
+  const auto out = p.forward(batch.input(p));
+  for (index_t j = 0; j < 16; ++j) EXPECT_FLOAT_EQ(d0.features.at({0, j}), out.features.value().at({0, j}));
+  // Replaying the demonstration's actions keeps the controller in step with the dataset.
+  for (int t = 0; t < 3; ++t) {
+    const auto& r = env.step(demo.actions[t]);
+    c.observe(r.observation);
+  }
+  const auto& d3 = c.decide(3);
+  const std::vector<fec::policy::BCSample> s3{{0, 3}};
+  data.fill(s3, batch);
+  const auto out3 = p.forward(batch.input(p));
+  for (index_t j = 0; j < 16; ++j) EXPECT_FLOAT_EQ(d3.features.at({0, j}), out3.features.value().at({0, j}));
+  for (index_t j = 0; j < 5; ++j) EXPECT_FLOAT_EQ(d3.g.at({0, j}), p.future(Var<float>(batch.future)).value().at({0, j}));
+}
+
+TEST(KitchenBC, RefusesPoliciesAndFuturesThatDoNotFit) {
+  Policy wrong = small_policy(5);
+  EXPECT_TRUE(throws_with<fec::ShapeError>([&] { kitchen::BCController<Policy>(wrong, 0); },
+                                           {"8 proprioception values", "1 cameras, 5"}));
+  Policy p = small_policy();
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { kitchen::BCController<Policy>(p, 2); }, {"task id 2", "0..1"}));
+  kitchen::KitchenEnv env({.task = "turn_on_led", .render = true, .width = 16, .height = 16});
+  kitchen::BCController<Policy> c(p, 0);
+  EXPECT_TRUE(throws_with<fec::ValueError>(
+      [&] { c.begin(env.reset(1), fec::conditioning::FutureCondition::gt_future, nullptr); }, {"GTFuture needs a demonstration"}));
+  const kitchen::Episode big = kitchen::record_episode(kitchen::TaskId::turn_on_led, 1, {.width = 32, .height = 32});
+  EXPECT_TRUE(throws_with<fec::ShapeError>(
+      [&] { c.begin(env.reset(1), fec::conditioning::FutureCondition::wrong_future, &big); }, {"32x32", "16x16"}));
+  // The null future needs no demonstration.
+  c.begin(env.reset(1), fec::conditioning::FutureCondition::no_future, nullptr);
+  EXPECT_EQ(c.decide(0).action.shape(), fec::Shape({1, 7}));
+}
+
+}  // namespace FEC_TEST_UNIT
