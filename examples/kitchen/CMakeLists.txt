@@ -7,7 +7,7 @@ target_include_directories(fec_kitchen INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(fec_kitchen INTERFACE fec::fec)
 
 find_package(CLI11 CONFIG QUIET)
-foreach(prog kitchen_strips kitchen_record)
+foreach(prog kitchen_strips kitchen_record kitchen_bc kitchen_bcrl)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${prog}.cpp)
     add_executable(${prog} ${prog}.cpp)
     target_link_libraries(${prog} PRIVATE fec_kitchen)
