@@ -6,4 +6,5 @@
 #include "fec/rl/noise.hpp"
 #include "fec/rl/normalizer.hpp"
 #include "fec/rl/replay_buffer.hpp"
+#include "fec/rl/reward.hpp"
 #include "fec/rl/td3.hpp"

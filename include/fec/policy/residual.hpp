@@ -1,0 +1,330 @@
+// fec/policy/residual.hpp: the residual actor and twin critics of the paper's BC+RL controller
+// (REFERENCES.md section 2, "BC+RL"): a frozen BC policy proposes a base action a_BC, a small
+// residual delta is learnt with TD3 on top of it.
+//
+//   obs    = [features (feature_dim), g (cond_dim), base action (action_dim)]
+//   actor  : obs -> (Linear -> LayerNorm -> ReLU) x {512, 512, 256} -> Linear(256 -> 7)
+//            delta = tanh(.) * delta_scale,  delta_scale = [0.1 x 6 arm dims, 2.0 gripper]
+//   critic : [obs, delta] -> (Linear -> LayerNorm -> ReLU) x {512, 512, 256} -> Linear(256 -> 1)
+//   action : arm = clip(a_BC + delta, -1, 1); gripper = sign(base + delta_g)
+//
+// The actor's output Linear starts with weight and bias exactly zero, so delta = 0 and the
+// composed action is the (clipped) BC action until TD3 moves it. sign() maps 0 to +1: the
+// kitchen reads a gripper command >= 0 as open (examples/kitchen/kitchen/robot.hpp).
+//
+// ResidualActor satisfies rl::ActorModule (forward(obs) -> delta [N, action_dim]) and
+// ResidualCritic rl::CriticModule (forward(obs, delta) -> Q [N, 1]); TD3<ResidualActor<>,
+// ResidualCritic<>> trains them. For the control loop, ResidualActor::act_into() runs one step
+// at batch 1 from spans into preallocated workspace: no graph, no heap allocation, the same
+// numbers as forward() (tests/policy/residual_test.cpp, tests/alloc/alloc_test.cpp).
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <concepts>
+#include <span>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "fec/autograd/var.hpp"
+#include "fec/core/error.hpp"
+#include "fec/core/random.hpp"
+#include "fec/core/tensor.hpp"
+#include "fec/kernels/gemm.hpp"
+#include "fec/nn/linear.hpp"
+#include "fec/nn/module.hpp"
+#include "fec/nn/norm.hpp"
+#include "fec/ops/arithmetic.hpp"
+#include "fec/ops/pointwise.hpp"
+#include "fec/ops/shape.hpp"
+
+namespace fec::policy {
+
+/// The paper's per-dimension residual limits: 0.1 for each of the 6 arm dims, 2.0 for the gripper.
+inline std::vector<double> default_delta_scale() { return {0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 2.0}; }
+
+struct ResidualActorOptions {
+  index_t feature_dim = 256;               ///< BC features per step
+  index_t cond_dim = 256;                  ///< d_g, the future condition g
+  index_t action_dim = 7;                  ///< arm dims then the gripper (last)
+  std::vector<index_t> hidden = {512, 512, 256};
+  std::vector<double> delta_scale = default_delta_scale();  ///< one limit per action dim
+  double layer_norm_eps = 1e-5;
+};
+
+struct ResidualCriticOptions {
+  index_t feature_dim = 256;
+  index_t cond_dim = 256;
+  index_t action_dim = 7;  ///< size of the base action and of delta
+  std::vector<index_t> hidden = {512, 512, 256};
+  double layer_norm_eps = 1e-5;
+};
+
+namespace detail {
+
+/// Options shared by actor and critic; `call` names the constructor in messages.
+inline void check_residual_sizes(const char* call, index_t feature_dim, index_t cond_dim, index_t action_dim,
+                                 const std::vector<index_t>& hidden, double eps) {
+  FEC_CHECK(feature_dim >= 1, ValueError, call, ": feature_dim must be >= 1, got ", feature_dim);
+  FEC_CHECK(cond_dim >= 1, ValueError, call, ": cond_dim must be >= 1, got ", cond_dim);
+  FEC_CHECK(action_dim >= 2, ValueError, call, ": action_dim must be >= 2 (arm dims then the gripper), got ",
+            action_dim);
+  FEC_CHECK(!hidden.empty(), ValueError, call, ": hidden must list at least one layer width");
+  for (std::size_t i = 0; i < hidden.size(); ++i)
+    FEC_CHECK(hidden[i] >= 1, ValueError, call, ": hidden[", i, "] must be >= 1, got ", hidden[i]);
+  FEC_CHECK(eps >= 0 && std::isfinite(eps), ValueError, call, ": layer_norm_eps must be finite and >= 0, got ", eps);
+}
+
+/// The trunk both networks share: (Linear -> LayerNorm -> ReLU) per hidden width.
+template <std::floating_point T>
+struct LayerNormTrunk : nn::Module {
+  std::vector<nn::Linear<T>> fc;
+  std::vector<nn::LayerNorm<T>> ln;
+
+  LayerNormTrunk() = default;
+  LayerNormTrunk(index_t in, const std::vector<index_t>& hidden, double eps, Generator& gen) {
+    for (index_t width : hidden) {
+      fc.emplace_back(nn::LinearOptions{.in = in, .out = width}, gen);
+      ln.emplace_back(nn::LayerNormOptions{.normalized_shape = {width}, .eps = eps});
+      in = width;
+    }
+  }
+  Var<T> forward(Var<T> h) const {
+    for (std::size_t i = 0; i < fc.size(); ++i) h = relu(ln[i](fc[i](h)));
+    return h;
+  }
+  void visit(nn::Visitor<T>& v) {
+    for (std::size_t i = 0; i < fc.size(); ++i) {
+      v.module("fc" + std::to_string(i), fc[i]);
+      v.module("ln" + std::to_string(i), ln[i]);
+    }
+  }
+};
+
+/// y = LayerNorm(y) then ReLU, in place, on one row of n values (two passes, float sums over
+/// at most a few hundred values; double would not change a test's tolerance).
+template <std::floating_point T>
+void layer_norm_relu_row(T* y, index_t n, const T* w, const T* b, T eps) {
+  T s = 0;
+  for (index_t i = 0; i < n; ++i) s += y[i];
+  const T m = s / static_cast<T>(n);
+  T ss = 0;
+  for (index_t i = 0; i < n; ++i) ss += (y[i] - m) * (y[i] - m);
+  const T rstd = T(1) / std::sqrt(ss / static_cast<T>(n) + eps);
+  for (index_t i = 0; i < n; ++i) y[i] = std::max(T(0), (y[i] - m) * rstd * w[i] + b[i]);
+}
+
+/// y[n] = b[n] + sum_k W[n, k] x[k]: one row through a Linear (weight [out, in] row-major).
+template <std::floating_point T>
+void linear_row(const nn::Linear<T>& fc, const T* x, T* y) {
+  const index_t in = fc.options().in, out = fc.options().out;
+  const T* b = fc.bias().value().data();
+  std::copy(b, b + out, y);
+  kernels::gemm<T>(false, true, 1, out, in, T(1), x, in, fc.weight().value().data(), in, T(1), y, out);
+}
+
+}  // namespace detail
+
+/// sign() of the composition: +1 for x >= 0 (the kitchen's "open"), -1 below.
+template <std::floating_point T>
+constexpr T gripper_sign(T x) {
+  return x >= T(0) ? T(1) : T(-1);
+}
+
+/// action = [clip(base_arm + delta_arm, -1, 1), sign(base_g + delta_g)] for one step; the
+/// gripper is the last entry. No allocation; out may alias neither input.
+template <std::floating_point T>
+void compose_action_into(std::span<const T> base, std::span<const T> delta, std::span<T> out) {
+  FEC_CHECK(base.size() >= 2 && delta.size() == base.size() && out.size() == base.size(), ShapeError,
+            "compose_action_into(): base, delta and out must have the same size >= 2, got ", base.size(), ", ",
+            delta.size(), " and ", out.size());
+  const std::size_t a = base.size();
+  for (std::size_t i = 0; i < a; ++i)
+    FEC_CHECK(std::isfinite(base[i]) && std::isfinite(delta[i]), ValueError, "compose_action_into(): entry ", i,
+              " is not finite: base ", base[i], ", delta ", delta[i]);
+  for (std::size_t i = 0; i + 1 < a; ++i) out[i] = std::clamp(base[i] + delta[i], T(-1), T(1));
+  out[a - 1] = gripper_sign(base[a - 1] + delta[a - 1]);
+}
+
+/// The composition on tensors: base and delta [N, A] (or [A]) -> actions of the same shape.
+template <std::floating_point T>
+Tensor<T> compose_action(const Tensor<T>& base, const Tensor<T>& delta) {
+  FEC_CHECK(base.defined() && delta.defined() && (base.dim() == 1 || base.dim() == 2) && base.shape() == delta.shape(),
+            ShapeError, "compose_action(): expected base and delta of one shape [N, A] or [A], got ",
+            base.defined() ? to_string(base.shape()) : std::string("undefined"), " and ",
+            delta.defined() ? to_string(delta.shape()) : std::string("undefined"));
+  const index_t a = base.shape().back(), rows = base.numel() / std::max<index_t>(a, 1);
+  FEC_CHECK(a >= 2, ShapeError, "compose_action(): the action needs arm dims and a gripper (A >= 2), got shape ",
+            to_string(base.shape()));
+    Tensor<T> out = Tensor<T>::empty(base.shape());
+  for (index_t r = 0; r < rows; ++r)
+    compose_action_into<T>(std::span<const T>(base.data() + r * a, a), std::span<const T>(delta.data() + r * a, a),
+                           std::span<T>(out.data() + r * a, a));
+  return out;
+}
+
+/// obs = [features, g, base] along the last dim: [N, F], [N, G], [N, A] -> [N, F + G + A].
+template <std::floating_point T>
+Tensor<T> residual_obs(const Tensor<T>& features, const Tensor<T>& g, const Tensor<T>& base) {
+  FEC_CHECK(features.defined() && g.defined() && base.defined() && features.dim() == 2 && g.dim() == 2 &&
+                base.dim() == 2 && g.size(0) == features.size(0) && base.size(0) == features.size(0),
+            ShapeError, "residual_obs(): expected features [N, F], g [N, G] and base [N, A] with one N, got ",
+            features.defined() ? to_string(features.shape()) : std::string("undefined"), ", ",
+            g.defined() ? to_string(g.shape()) : std::string("undefined"), " and ",
+            base.defined() ? to_string(base.shape()) : std::string("undefined"));
+  return concat<T>({Var<T>(features), Var<T>(g), Var<T>(base)}, 1).value();
+}
+
+/// The same for one step into a caller's buffer of F + G + A values (no allocation).
+template <std::floating_point T>
+void residual_obs_into(std::span<const T> features, std::span<const T> g, std::span<const T> base,
+                       std::span<T> out) {
+  FEC_CHECK(out.size() == features.size() + g.size() + base.size(), ShapeError,
+            "residual_obs_into(): out must hold features + g + base = ", features.size(), " + ", g.size(), " + ",
+            base.size(), " values, got ", out.size());
+  auto it = std::copy(features.begin(), features.end(), out.begin());
+  it = std::copy(g.begin(), g.end(), it);
+  std::copy(base.begin(), base.end(), it);
+}
+
+/// The residual actor: forward(obs [N, F + G + A]) -> delta [N, A], |delta_i| <= delta_scale_i.
+/// State names: trunk.fc{i}.weight/bias, trunk.ln{i}.weight/bias, out.weight/bias.
+template <std::floating_point T = float>
+class ResidualActor : public nn::Module {
+ public:
+  using Options = ResidualActorOptions;
+
+  ResidualActor() = default;
+  /// Trunk in PyTorch's default initialisation from `gen`; the output layer exactly zero.
+  ResidualActor(const Options& opt, Generator& gen) : options_((check(opt), opt)) {
+    trunk_ = detail::LayerNormTrunk<T>(obs_dim(), opt.hidden, opt.layer_norm_eps, gen);
+    out_ = nn::Linear<T>({.in = opt.hidden.back(), .out = opt.action_dim}, gen);
+    out_.weight().mutable_value().fill_(T(0));
+    out_.bias().mutable_value().fill_(T(0));
+    scale_ = Tensor<T>::empty({opt.action_dim});
+    for (index_t i = 0; i < opt.action_dim; ++i) scale_[i] = static_cast<T>(opt.delta_scale[i]);
+    index_t widest = obs_dim();
+    for (index_t w : opt.hidden) widest = std::max(widest, w);
+    workspace_.assign(static_cast<std::size_t>(obs_dim() + 2 * widest + 2 * opt.action_dim), T(0));
+  }
+
+  const Options& options() const { return options_; }
+  /// feature_dim + cond_dim + action_dim.
+  index_t obs_dim() const { return options_.feature_dim + options_.cond_dim + options_.action_dim; }
+
+  Var<T> forward(const Var<T>& obs) const {
+    FEC_CHECK(obs.dim() == 2 && obs.shape()[1] == obs_dim(), ShapeError, "ResidualActor::forward(): expected obs [N, ",
+              obs_dim(), "] (features ", options_.feature_dim, " + g ", options_.cond_dim, " + base action ",
+              options_.action_dim, "), got ", to_string(obs.shape()));
+    return tanh(out_(trunk_.forward(obs))) * Var<T>(scale_);
+  }
+  Var<T> operator()(const Var<T>& obs) const { return forward(obs); }
+
+  /// One control step at batch 1: obs = [features, g, base], delta = forward(obs), action =
+  /// compose_action(base, delta). Runs on raw buffers in the actor's workspace (made by the
+  /// constructor), so it records no graph and makes no heap allocation; `delta` may be empty.
+  void act_into(std::span<const T> features, std::span<const T> g, std::span<const T> base, std::span<T> action,
+                std::span<T> delta = {}) {
+    constexpr const char* call = "ResidualActor::act_into()";
+    const std::size_t f = static_cast<std::size_t>(options_.feature_dim),
+                      c = static_cast<std::size_t>(options_.cond_dim),
+                      a = static_cast<std::size_t>(options_.action_dim);
+    FEC_CHECK(features.size() == f && g.size() == c && base.size() == a && action.size() == a &&
+                  (delta.empty() || delta.size() == a),
+              ShapeError, call, ": expected features ", f, ", g ", c, ", base ", a, ", action ", a,
+              " and delta 0 or ", a, " values, got ", features.size(), ", ", g.size(), ", ", base.size(), ", ",
+              action.size(), " and ", delta.size());
+    const index_t widest = (static_cast<index_t>(workspace_.size()) - obs_dim() - 2 * options_.action_dim) / 2;
+    T* x = workspace_.data();
+    T* h0 = x + obs_dim();
+    T* h1 = h0 + widest;
+    T* d = h1 + widest;
+    residual_obs_into<T>(features, g, base, std::span<T>(x, static_cast<std::size_t>(obs_dim())));
+    const T* in = x;
+    T* bufs[2] = {h0, h1};
+    const T eps = static_cast<T>(options_.layer_norm_eps);
+    for (std::size_t i = 0; i < trunk_.fc.size(); ++i) {
+      T* y = bufs[i % 2];
+      detail::linear_row(trunk_.fc[i], in, y);
+      detail::layer_norm_relu_row(y, trunk_.fc[i].options().out, trunk_.ln[i].weight().value().data(),
+                                  trunk_.ln[i].bias().value().data(), eps);
+      in = y;
+    }
+    detail::linear_row(out_, in, d);
+    for (std::size_t i = 0; i < a; ++i) d[i] = std::tanh(d[i]) * scale_[static_cast<index_t>(i)];
+    // Checks (finite values) before anything reaches the caller's buffers.
+    T* composed = d + a;
+    compose_action_into<T>(base, std::span<const T>(d, a), std::span<T>(composed, a));
+    std::copy(composed, composed + a, action.begin());
+    if (!delta.empty()) std::copy(d, d + a, delta.begin());
+  }
+
+  void visit(nn::Visitor<T>& v) {
+    v.module("trunk", trunk_);
+    v.module("out", out_);
+  }
+
+  nn::Linear<T>& out() { return out_; }
+  const nn::Linear<T>& out() const { return out_; }
+
+ private:
+  static void check(const Options& o) {
+    constexpr const char* call = "ResidualActor()";
+    detail::check_residual_sizes(call, o.feature_dim, o.cond_dim, o.action_dim, o.hidden, o.layer_norm_eps);
+    FEC_CHECK(static_cast<index_t>(o.delta_scale.size()) == o.action_dim, ValueError, call,
+              ": delta_scale must have action_dim = ", o.action_dim, " entries, got ", o.delta_scale.size());
+    for (std::size_t i = 0; i < o.delta_scale.size(); ++i)
+      FEC_CHECK(o.delta_scale[i] > 0 && std::isfinite(o.delta_scale[i]), ValueError, call, ": delta_scale[", i,
+                "] must be finite and > 0, got ", o.delta_scale[i]);
+  }
+
+  Options options_;
+  detail::LayerNormTrunk<T> trunk_;
+  nn::Linear<T> out_;
+  Tensor<T> scale_;               // never written after construction, so copies may share it
+  std::vector<T> workspace_;      // act_into's buffers; a vector, so a copied actor has its own
+};
+
+/// One critic of the twin pair: forward(obs [N, F + G + A], delta [N, A]) -> Q [N, 1]. TD3
+/// takes two, constructed from different generator draws. State names: trunk.*, out.*.
+template <std::floating_point T = float>
+class ResidualCritic : public nn::Module {
+ public:
+  using Options = ResidualCriticOptions;
+
+  ResidualCritic() = default;
+  ResidualCritic(const Options& opt, Generator& gen) : options_((check(opt), opt)) {
+    trunk_ = detail::LayerNormTrunk<T>(obs_dim() + opt.action_dim, opt.hidden, opt.layer_norm_eps, gen);
+    out_ = nn::Linear<T>({.in = opt.hidden.back(), .out = 1}, gen);
+  }
+
+  const Options& options() const { return options_; }
+  index_t obs_dim() const { return options_.feature_dim + options_.cond_dim + options_.action_dim; }
+
+  Var<T> forward(const Var<T>& obs, const Var<T>& delta) const {
+    FEC_CHECK(obs.dim() == 2 && obs.shape()[1] == obs_dim() && delta.dim() == 2 &&
+                  delta.shape()[1] == options_.action_dim && delta.shape()[0] == obs.shape()[0],
+              ShapeError, "ResidualCritic::forward(): expected obs [N, ", obs_dim(), "] and delta [N, ",
+              options_.action_dim, "], got obs ", to_string(obs.shape()), " and delta ", to_string(delta.shape()));
+    return out_(trunk_.forward(concat<T>({obs, delta}, 1)));
+  }
+  Var<T> operator()(const Var<T>& obs, const Var<T>& delta) const { return forward(obs, delta); }
+
+  void visit(nn::Visitor<T>& v) {
+    v.module("trunk", trunk_);
+    v.module("out", out_);
+  }
+
+ private:
+  static void check(const Options& o) {
+    detail::check_residual_sizes("ResidualCritic()", o.feature_dim, o.cond_dim, o.action_dim, o.hidden,
+                                 o.layer_norm_eps);
+  }
+
+  Options options_;
+  detail::LayerNormTrunk<T> trunk_;
+  nn::Linear<T> out_;
+};
+
+}  // namespace fec::policy
