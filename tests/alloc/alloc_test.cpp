@@ -183,25 +183,34 @@ TEST(AllocationFree, ResidualPolicyStep) {
   if (IsSkipped()) return;
   // One BC+RL control step with the BC features given (256 features, d_g = 256, 7-D base
   // action): obs = [features, g, base], the actor's 512-512-256 LayerNorm MLP, tanh limits and
-  // the composition, through act_into() at batch 1 into the actor's workspace.
-  Generator gen(12);
-  policy::ResidualActor<float> actor({}, gen);
-  Tensor<float>& w = actor.out().weight().mutable_value();  // off zero, as after training
-  for (index_t i = 0; i < w.numel(); ++i) w[i] = static_cast<float>(gen.normal() * 0.1);
-  const Tensor<float> features = randn<float>({256}, gen), g = randn<float>({256}, gen);
-  const Tensor<float> base = rand_uniform<float>({7}, gen, -1.f, 1.f);
-  const std::span<const float> f_span(features.data(), 256), g_span(g.data(), 256), b_span(base.data(), 7);
-  float action[7] = {}, delta[7] = {};
-  NoGradGuard no_grad;
-  for (int i = 0; i < 3; ++i) actor.act_into(f_span, g_span, b_span, action, delta);
-  const long n = allocations_in([&] {
-    for (int i = 0; i < 1000; ++i) actor.act_into(f_span, g_span, b_span, action, delta);
-  });
-  EXPECT_EQ(n, 0) << "heap allocations in 1000 residual policy steps";
-  std::printf("Residual policy step (519 -> 512 -> 512 -> 256 -> 7, LayerNorm, compose), batch 1: %ld heap "
-              "allocations in 1000 steps after warm-up\n", n);
-  for (int j = 0; j < 6; ++j) EXPECT_LE(std::abs(action[j]), 1.f);
-  EXPECT_EQ(std::abs(action[6]), 1.f);
+  // the composition, through act_into() at batch 1 into the actor's workspace; with float
+  // weights and with the binary16 copy (whose re-encoding after a weight change is counted too).
+  for (const policy::ActPrecision precision : {policy::ActPrecision::f32, policy::ActPrecision::f16}) {
+    Generator gen(12);
+    policy::ResidualActorOptions o;
+    o.act_precision = precision;
+    policy::ResidualActor<float> actor(o, gen);
+    Tensor<float>& w = actor.out().weight().mutable_value();  // off zero, as after training
+    for (index_t i = 0; i < w.numel(); ++i) w[i] = static_cast<float>(gen.normal() * 0.1);
+    const Tensor<float> features = randn<float>({256}, gen), g = randn<float>({256}, gen);
+    const Tensor<float> base = rand_uniform<float>({7}, gen, -1.f, 1.f);
+    const std::span<const float> f_span(features.data(), 256), g_span(g.data(), 256), b_span(base.data(), 7);
+    float action[7] = {}, delta[7] = {};
+    NoGradGuard no_grad;
+    for (int i = 0; i < 3; ++i) actor.act_into(f_span, g_span, b_span, action, delta);
+    const long n = allocations_in([&] {
+      for (int i = 0; i < 1000; ++i) {
+        if (i == 500) actor.out().weight().mutable_value()[0] += 0.01f;  // a weight changes mid-run
+        actor.act_into(f_span, g_span, b_span, action, delta);
+      }
+    });
+    const char* name = precision == policy::ActPrecision::f32 ? "f32" : "f16";
+    EXPECT_EQ(n, 0) << name << ": heap allocations in 1000 residual policy steps";
+    std::printf("Residual policy step (519 -> 512 -> 512 -> 256 -> 7, LayerNorm, compose), batch 1, %s weights: "
+                "%ld heap allocations in 1000 steps after warm-up\n", name, n);
+    for (int j = 0; j < 6; ++j) EXPECT_LE(std::abs(action[j]), 1.f);
+    EXPECT_EQ(std::abs(action[6]), 1.f);
+  }
 }
 
 TEST(AllocationFree, NoNodeIsCreatedUnderNoGrad) {

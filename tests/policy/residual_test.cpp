@@ -4,7 +4,10 @@
 // rl::fec_finetune() that moves delta off zero, and bad sizes refused with the sizes named.
 #include <gtest/gtest.h>
 
+#include <bit>
 #include <cmath>
+#include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <span>
 #include <vector>
@@ -147,6 +150,69 @@ TEST(ResidualActor, ActIntoMatchesForward) {
   copy.act_into(std::span<const float>(f.data(), 256), std::span<const float>(g.data(), 256),
                 std::span<const float>(base.data(), 7), action2);
   EXPECT_EQ(action2, action);
+}
+
+/// act_into's delta for one random step, and forward()'s.
+struct StepPair {
+  std::vector<float> act, ref;
+};
+StepPair step_pair(ResidualActor<float>& actor, fec::Generator& gen) {
+  const Tensor<float> f = fec::randn<float>({1, 256}, gen), g = fec::randn<float>({1, 256}, gen);
+  const Tensor<float> base = fec::rand_uniform<float>({1, 7}, gen, -1.f, 1.f);
+  StepPair p{std::vector<float>(7), {}};
+  std::vector<float> action(7);
+  actor.act_into(std::span<const float>(f.data(), 256), std::span<const float>(g.data(), 256),
+                 std::span<const float>(base.data(), 7), action, p.act);
+  fec::NoGradGuard no_grad;
+  p.ref = actor.forward(Var<float>(fec::policy::residual_obs(f, g, base))).value().to_vector();
+  return p;
+}
+
+TEST(ResidualActor, ActIntoF16IsCloseAndFollowsWeightChanges) {
+  fec::Generator gen(8);
+  ResidualActorOptions o;
+  o.act_precision = fec::policy::ActPrecision::f16;
+  ResidualActor<float> actor(o, gen);
+  Tensor<float>& w = actor.out().weight().mutable_value();
+  for (index_t i = 0; i < w.numel(); ++i) w[i] = static_cast<float>(gen.normal() * 0.2);
+  double worst = 0;
+  for (int trial = 0; trial < 10; ++trial) {
+    const StepPair p = step_pair(actor, gen);
+    for (int j = 0; j < 7; ++j) worst = std::max(worst, std::abs(double(p.act[j]) - p.ref[j]) / (j < 6 ? 0.1 : 2.0));
+  }
+  // binary16 weights (11 significant bits) through four layers: measured about 1e-3 of the limit.
+  EXPECT_LT(worst, 1e-2);
+  EXPECT_GT(worst, 0.0);  // the rounding is there: this is not the f32 path
+  std::printf("act_into f16 vs forward(): largest |delta difference| / delta_scale = %.3g over 10 steps\n", worst);
+  // A weight written in place (as an optimizer step does) is re-encoded before the next step:
+  // with the output weights negated, delta changes sign.
+  Tensor<float>& w2 = actor.out().weight().mutable_value();
+  for (index_t i = 0; i < w2.numel(); ++i) w2[i] = -w2[i];
+  fec::Generator same(99), same2(99);
+  const StepPair a = step_pair(actor, same);
+  for (index_t i = 0; i < w2.numel(); ++i) w2[i] = -w2[i];
+  actor.out().weight().mutable_value();  // bump the version: the write above went through data()
+  const StepPair b = step_pair(actor, same2);
+  for (int j = 0; j < 6; ++j) EXPECT_NEAR(a.act[j], -b.act[j], 1e-6f) << j;
+  for (int j = 0; j < 7; ++j) EXPECT_NEAR(a.act[j], a.ref[j], 0.01 * (j < 6 ? 0.1 : 2.0)) << j;
+  // A copy encodes its own weights.
+  ResidualActor<float> copy = actor;
+  fec::Generator g1(5), g2(5);
+  const StepPair c = step_pair(copy, g1), d = step_pair(actor, g2);
+  EXPECT_EQ(c.act, d.act);
+}
+
+TEST(ResidualActor, FastF16DecodeIsExactForEveryBitPattern) {
+  // The fallback kernel's decoder against io's reference decoder on all 65,536 patterns.
+  for (std::uint32_t h = 0; h < 65536; ++h) {
+    const float fast = fec::policy::detail::f16_to_float_fast(static_cast<std::uint16_t>(h));
+    const float ref = fec::io::f16_to_float(static_cast<std::uint16_t>(h));
+    if (std::isnan(ref)) {
+      ASSERT_TRUE(std::isnan(fast)) << h;
+    } else {
+      ASSERT_EQ(std::bit_cast<std::uint32_t>(fast), std::bit_cast<std::uint32_t>(ref)) << h;
+    }
+  }
 }
 
 TEST(ResidualActor, BadSizesThrowNamingTheSizes) {

@@ -20,8 +20,11 @@
 #pragma once
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <concepts>
+#include <cstdint>
+#include <limits>
 #include <span>
 #include <string>
 #include <utility>
@@ -31,6 +34,7 @@
 #include "fec/core/error.hpp"
 #include "fec/core/random.hpp"
 #include "fec/core/tensor.hpp"
+#include "fec/io/dtype.hpp"
 #include "fec/kernels/gemm.hpp"
 #include "fec/nn/linear.hpp"
 #include "fec/nn/module.hpp"
@@ -39,10 +43,21 @@
 #include "fec/ops/pointwise.hpp"
 #include "fec/ops/shape.hpp"
 
+#if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__) && defined(__F16C__))
+#include <immintrin.h>
+#endif
+
 namespace fec::policy {
 
 /// The paper's per-dimension residual limits: 0.1 for each of the 6 arm dims, 2.0 for the gripper.
 inline std::vector<double> default_delta_scale() { return {0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 2.0}; }
+
+/// The weights act_into() multiplies with. f32: the parameters themselves (the numbers of
+/// forward()). f16: a binary16 copy (round to nearest even), half the bytes to stream per step;
+/// the copy is remade whenever a weight tensor's version changes (optimizer steps, Polyak
+/// updates, copy_() and load_state_dict() bump it), so it never acts with stale weights.
+/// Activations, biases and LayerNorm stay float. float actors only.
+enum class ActPrecision { f32, f16 };
 
 struct ResidualActorOptions {
   index_t feature_dim = 256;               ///< BC features per step
@@ -51,6 +66,7 @@ struct ResidualActorOptions {
   std::vector<index_t> hidden = {512, 512, 256};
   std::vector<double> delta_scale = default_delta_scale();  ///< one limit per action dim
   double layer_norm_eps = 1e-5;
+  ActPrecision act_precision = ActPrecision::f32;  ///< act_into()'s weights (forward() is always T)
 };
 
 struct ResidualCriticOptions {
@@ -122,6 +138,95 @@ void linear_row(const nn::Linear<T>& fc, const T* x, T* y) {
   const T* b = fc.bias().value().data();
   std::copy(b, b + out, y);
   kernels::gemm<T>(false, true, 1, out, in, T(1), x, in, fc.weight().value().data(), in, T(1), y, out);
+}
+
+/// Rows of a binary16 weight copy are padded to a multiple of this many values (zeros).
+inline constexpr index_t kF16RowPad = 16;
+inline index_t f16_row_stride(index_t in) { return (in + kF16RowPad - 1) / kF16RowPad * kF16RowPad; }
+
+/// dst[r * ld + k] = binary16(src[r * in + k]), padding k in [in, ld) with +0.
+inline void encode_f16_rows(const float* src, index_t rows, index_t in, std::uint16_t* dst) {
+  const index_t ld = f16_row_stride(in);
+  for (index_t r = 0; r < rows; ++r) {
+    const float* s = src + r * in;
+    std::uint16_t* d = dst + r * ld;
+    index_t k = 0;
+#if defined(__F16C__)
+    for (; k + 8 <= in; k += 8)
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(d + k),
+                       _mm256_cvtps_ph(_mm256_loadu_ps(s + k), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC));
+#endif
+    for (; k < in; ++k) d[k] = io::f16_from_float(s[k]);
+    for (; k < ld; ++k) d[k] = 0;
+  }
+}
+
+/// binary16 bits -> float, exactly (subnormals included), without branches on the common
+/// path: shift the exponent and mantissa into place and rescale by 2^112 (float's exponent
+/// bias minus binary16's, 127 - 15), which also normalises subnormals; inf and NaN set all
+/// exponent bits. Written so that the scalar fallback vectorises.
+inline float f16_to_float_fast(std::uint16_t h) {
+  const std::uint32_t magnitude = static_cast<std::uint32_t>(h & 0x7fffu) << 13;
+  float f = std::bit_cast<float>(magnitude) * 0x1.0p112f;
+  std::uint32_t u = std::bit_cast<std::uint32_t>(f);
+  if ((h & 0x7c00u) == 0x7c00u) u |= 0x7f800000u;  // inf / NaN
+  return std::bit_cast<float>(u | (static_cast<std::uint32_t>(h & 0x8000u) << 16));
+}
+
+/// y[n] = b[n] + sum_k W16[n, k] x[k] with W16 [out, ld] binary16 (zero-padded rows) and x
+/// holding ld floats (zeros past the layer's input width).
+inline void linear_row_f16(const std::uint16_t* w, index_t ld, index_t out, const float* x, const float* b,
+                           float* y) {
+  index_t r = 0;
+#if defined(__AVX512F__)
+  // Four rows at a time share each load of x; ld is a multiple of 16.
+  for (; r + 4 <= out; r += 4) {
+    __m512 a0 = _mm512_setzero_ps(), a1 = a0, a2 = a0, a3 = a0;
+    const std::uint16_t* p = w + r * ld;
+    for (index_t k = 0; k < ld; k += 16) {
+      const __m512 xv = _mm512_loadu_ps(x + k);
+      auto row = [&](index_t i) {
+        return _mm512_cvtph_ps(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p + i * ld + k)));
+      };
+      a0 = _mm512_fmadd_ps(row(0), xv, a0);
+      a1 = _mm512_fmadd_ps(row(1), xv, a1);
+      a2 = _mm512_fmadd_ps(row(2), xv, a2);
+      a3 = _mm512_fmadd_ps(row(3), xv, a3);
+    }
+    y[r] = b[r] + _mm512_reduce_add_ps(a0);
+    y[r + 1] = b[r + 1] + _mm512_reduce_add_ps(a1);
+    y[r + 2] = b[r + 2] + _mm512_reduce_add_ps(a2);
+    y[r + 3] = b[r + 3] + _mm512_reduce_add_ps(a3);
+  }
+#elif defined(__AVX2__) && defined(__FMA__) && defined(__F16C__)
+  for (; r + 2 <= out; r += 2) {
+    __m256 a0 = _mm256_setzero_ps(), a1 = a0;
+    const std::uint16_t* p = w + r * ld;
+    for (index_t k = 0; k < ld; k += 8) {
+      const __m256 xv = _mm256_loadu_ps(x + k);
+      a0 = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p + k))), xv, a0);
+      a1 = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p + ld + k))), xv, a1);
+    }
+    alignas(32) float s0[8], s1[8];
+    _mm256_store_ps(s0, a0);
+    _mm256_store_ps(s1, a1);
+    float t0 = 0, t1 = 0;
+    for (int i = 0; i < 8; ++i) t0 += s0[i], t1 += s1[i];
+    y[r] = b[r] + t0;
+    y[r + 1] = b[r + 1] + t1;
+  }
+#endif
+  for (; r < out; ++r) {  // the remaining rows, or all of them without the vector units
+    // kF16RowPad partial sums (ld is a multiple of it): independent lanes the compiler
+    // vectorises, where one running sum would serialise on the add latency.
+    const std::uint16_t* p = w + r * ld;
+    float acc[kF16RowPad] = {};
+    for (index_t k = 0; k < ld; k += kF16RowPad)
+      for (index_t j = 0; j < kF16RowPad; ++j) acc[j] += f16_to_float_fast(p[k + j]) * x[k + j];
+    float total = 0;
+    for (index_t j = 0; j < kF16RowPad; ++j) total += acc[j];
+    y[r] = b[r] + total;
+  }
 }
 
 }  // namespace detail
@@ -204,9 +309,18 @@ class ResidualActor : public nn::Module {
     out_.bias().mutable_value().fill_(T(0));
     scale_ = Tensor<T>::empty({opt.action_dim});
     for (index_t i = 0; i < opt.action_dim; ++i) scale_[i] = static_cast<T>(opt.delta_scale[i]);
-    index_t widest = obs_dim();
+    // act_into's buffers, padded for the f16 kernel: obs, two hidden rows, delta, the action.
+    index_t widest = 0;
     for (index_t w : opt.hidden) widest = std::max(widest, w);
-    workspace_.assign(static_cast<std::size_t>(obs_dim() + 2 * widest + 2 * opt.action_dim), T(0));
+    obs_stride_ = detail::f16_row_stride(obs_dim());
+    hidden_stride_ = detail::f16_row_stride(widest);
+    workspace_.assign(static_cast<std::size_t>(obs_stride_ + 2 * hidden_stride_ + 2 * opt.action_dim), T(0));
+    if (opt.act_precision == ActPrecision::f16) {
+      index_t total = 0;
+      for (const nn::Linear<T>* fc : linears()) total += fc->options().out * detail::f16_row_stride(fc->options().in);
+      f16_weights_.assign(static_cast<std::size_t>(total), 0);
+      f16_versions_.assign(linears().size(), std::numeric_limits<std::uint64_t>::max());
+    }
   }
 
   const Options& options() const { return options_; }
@@ -224,6 +338,8 @@ class ResidualActor : public nn::Module {
   /// One control step at batch 1: obs = [features, g, base], delta = forward(obs), action =
   /// compose_action(base, delta). Runs on raw buffers in the actor's workspace (made by the
   /// constructor), so it records no graph and makes no heap allocation; `delta` may be empty.
+  /// With act_precision f16 it multiplies by the binary16 copy of the weights (re-encoded
+  /// first when a weight changed), so its delta differs from forward()'s by the rounding.
   void act_into(std::span<const T> features, std::span<const T> g, std::span<const T> base, std::span<T> action,
                 std::span<T> delta = {}) {
     constexpr const char* call = "ResidualActor::act_into()";
@@ -235,23 +351,40 @@ class ResidualActor : public nn::Module {
               ShapeError, call, ": expected features ", f, ", g ", c, ", base ", a, ", action ", a,
               " and delta 0 or ", a, " values, got ", features.size(), ", ", g.size(), ", ", base.size(), ", ",
               action.size(), " and ", delta.size());
-    const index_t widest = (static_cast<index_t>(workspace_.size()) - obs_dim() - 2 * options_.action_dim) / 2;
     T* x = workspace_.data();
-    T* h0 = x + obs_dim();
-    T* h1 = h0 + widest;
-    T* d = h1 + widest;
+    T* h0 = x + obs_stride_;
+    T* h1 = h0 + hidden_stride_;
+    T* d = h1 + hidden_stride_;
     residual_obs_into<T>(features, g, base, std::span<T>(x, static_cast<std::size_t>(obs_dim())));
     const T* in = x;
     T* bufs[2] = {h0, h1};
     const T eps = static_cast<T>(options_.layer_norm_eps);
+    const bool f16 = options_.act_precision == ActPrecision::f16;
+    if (f16) refresh_f16_weights();
+    std::size_t f16_offset = 0;
+    auto linear = [&](const nn::Linear<T>& fc, const T* src, T* dst) {
+      if constexpr (std::same_as<T, float>) {
+        if (f16) {
+          const index_t ld = detail::f16_row_stride(fc.options().in);
+          detail::linear_row_f16(f16_weights_.data() + f16_offset, ld, fc.options().out, src,
+                                 fc.bias().value().data(), dst);
+          f16_offset += static_cast<std::size_t>(fc.options().out * ld);
+          return;
+        }
+      }
+      detail::linear_row(fc, src, dst);
+    };
     for (std::size_t i = 0; i < trunk_.fc.size(); ++i) {
       T* y = bufs[i % 2];
-      detail::linear_row(trunk_.fc[i], in, y);
-      detail::layer_norm_relu_row(y, trunk_.fc[i].options().out, trunk_.ln[i].weight().value().data(),
-                                  trunk_.ln[i].bias().value().data(), eps);
+      const index_t width = trunk_.fc[i].options().out;
+      linear(trunk_.fc[i], in, y);
+      detail::layer_norm_relu_row(y, width, trunk_.ln[i].weight().value().data(), trunk_.ln[i].bias().value().data(),
+                                  eps);
+      // Zeros past the width: the f16 kernel reads the next layer's input up to its padded stride.
+      std::fill(y + width, y + hidden_stride_, T(0));
       in = y;
     }
-    detail::linear_row(out_, in, d);
+    linear(out_, in, d);
     for (std::size_t i = 0; i < a; ++i) d[i] = std::tanh(d[i]) * scale_[static_cast<index_t>(i)];
     // Checks (finite values) before anything reaches the caller's buffers.
     T* composed = d + a;
@@ -271,6 +404,9 @@ class ResidualActor : public nn::Module {
  private:
   static void check(const Options& o) {
     constexpr const char* call = "ResidualActor()";
+    constexpr bool is_float = std::same_as<T, float>;
+    FEC_CHECK(o.act_precision == ActPrecision::f32 || is_float, ValueError, call,
+              ": act_precision f16 needs a float actor");
     detail::check_residual_sizes(call, o.feature_dim, o.cond_dim, o.action_dim, o.hidden, o.layer_norm_eps);
     FEC_CHECK(static_cast<index_t>(o.delta_scale.size()) == o.action_dim, ValueError, call,
               ": delta_scale must have action_dim = ", o.action_dim, " entries, got ", o.delta_scale.size());
@@ -279,9 +415,37 @@ class ResidualActor : public nn::Module {
                 "] must be finite and > 0, got ", o.delta_scale[i]);
   }
 
+  /// The Linear layers in act_into's order: the trunk's, then the output layer.
+  std::vector<const nn::Linear<T>*> linears() const {
+    std::vector<const nn::Linear<T>*> v;
+    for (const auto& fc : trunk_.fc) v.push_back(&fc);
+    v.push_back(&out_);
+    return v;
+  }
+  /// Re-encodes each layer whose weight changed since it was last encoded (by its version).
+  void refresh_f16_weights() {
+    if constexpr (std::same_as<T, float>) {
+      std::size_t offset = 0;
+      auto layer = [&](std::size_t i, const nn::Linear<T>& fc) {
+        const Tensor<T>& w = fc.weight().value();
+        const index_t ld = detail::f16_row_stride(fc.options().in);
+        if (f16_versions_[i] != w.version()) {
+          detail::encode_f16_rows(w.data(), fc.options().out, fc.options().in, f16_weights_.data() + offset);
+          f16_versions_[i] = w.version();
+        }
+        offset += static_cast<std::size_t>(fc.options().out * ld);
+      };
+      for (std::size_t i = 0; i < trunk_.fc.size(); ++i) layer(i, trunk_.fc[i]);
+      layer(trunk_.fc.size(), out_);
+    }
+  }
+
   Options options_;
   detail::LayerNormTrunk<T> trunk_;
   nn::Linear<T> out_;
+  index_t obs_stride_ = 0, hidden_stride_ = 0;
+  std::vector<std::uint16_t> f16_weights_;    // act_precision f16: binary16 rows, padded to kF16RowPad
+  std::vector<std::uint64_t> f16_versions_;   // the weight version each layer was encoded from
   Tensor<T> scale_;               // never written after construction, so copies may share it
   std::vector<T> workspace_;      // act_into's buffers; a vector, so a copied actor has its own
 };
