@@ -5,6 +5,7 @@
 //
 //   BM_ResidualStep_Fec     ResidualActor::act_into (raw buffers, the actor's workspace)
 //   BM_ResidualStep_Torch   the same computation in libtorch under torch::NoGradGuard
+//   BM_ResidualStepF16Weights_Fec  act_into with act_precision f16 (binary16 weight copy)
 //   BM_ResidualForward_Fec  the autograd path: residual_obs + forward(Var) + compose_action
 //   BM_WeightStream         reads the actor's 2.6 MB of float weights once (a sum): the floor
 //                           that memory bandwidth puts under any step that touches them all
@@ -23,8 +24,11 @@ namespace {
 constexpr int64_t kFeatures = 256, kCond = 256, kAction = 7;
 constexpr double kMacs = 519.0 * 512 + 512.0 * 512 + 512.0 * 256 + 256.0 * 7;
 
-fec::policy::ResidualActor<float> trained_actor(fec::Generator& gen) {
-  fec::policy::ResidualActor<float> actor({.feature_dim = kFeatures, .cond_dim = kCond}, gen);
+fec::policy::ResidualActor<float> trained_actor(fec::Generator& gen,
+                                                fec::policy::ActPrecision p = fec::policy::ActPrecision::f32) {
+  fec::policy::ResidualActorOptions o{.feature_dim = kFeatures, .cond_dim = kCond};
+  o.act_precision = p;
+  fec::policy::ResidualActor<float> actor(o, gen);
   fec::Tensor<float>& w = actor.out().weight().mutable_value();  // off zero, as after training
   for (fec::index_t i = 0; i < w.numel(); ++i) w[i] = static_cast<float>(gen.normal() * 0.1);
   return actor;
@@ -34,9 +38,9 @@ void set_counters(benchmark::State& state) {
   state.counters["GFLOPS"] = benchmark::Counter(2 * kMacs * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
-void BM_ResidualStep_Fec(benchmark::State& state) {
+void residual_step(benchmark::State& state, fec::policy::ActPrecision precision) {
   fec::Generator gen(0);
-  auto actor = trained_actor(gen);
+  auto actor = trained_actor(gen, precision);
   const fec::Tensor<float> f = fec::randn<float>({kFeatures}, gen), g = fec::randn<float>({kCond}, gen);
   const fec::Tensor<float> base = fec::rand_uniform<float>({kAction}, gen, -1.f, 1.f);
   float action[kAction], delta[kAction];
@@ -49,7 +53,10 @@ void BM_ResidualStep_Fec(benchmark::State& state) {
   }
   set_counters(state);
 }
+void BM_ResidualStep_Fec(benchmark::State& state) { residual_step(state, fec::policy::ActPrecision::f32); }
 BENCHMARK(BM_ResidualStep_Fec)->MeasureProcessCPUTime()->Unit(benchmark::kMicrosecond);
+void BM_ResidualStepF16Weights_Fec(benchmark::State& state) { residual_step(state, fec::policy::ActPrecision::f16); }
+BENCHMARK(BM_ResidualStepF16Weights_Fec)->MeasureProcessCPUTime()->Unit(benchmark::kMicrosecond);
 
 void BM_ResidualForward_Fec(benchmark::State& state) {
   fec::Generator gen(0);
