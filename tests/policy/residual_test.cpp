@@ -238,6 +238,10 @@ TEST(ResidualActor, BadSizesThrowNamingTheSizes) {
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { actor.act_into(f, g, base, action); },
                                            {"act_into()", "g 6", "got 8, 5, 7, 7 and 0"}));
   for (float v : action) EXPECT_EQ(v, 3.f);  // untouched
+  ResidualActor<float> empty;
+  std::vector<float> f256(256), g256(256);
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { empty.act_into(f256, g256, base, action); },
+                                           {"act_into()", "default-constructed"}));
   ResidualCritic<float> critic(small_critic(), gen);
   EXPECT_TRUE(throws_with<fec::ShapeError>(
       [&] { (void)critic.forward(Var<float>(Tensor<float>::zeros({2, 21})), Var<float>(Tensor<float>::zeros({2, 6}))); },

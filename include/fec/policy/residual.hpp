@@ -15,8 +15,9 @@
 // ResidualActor satisfies rl::ActorModule (forward(obs) -> delta [N, action_dim]) and
 // ResidualCritic rl::CriticModule (forward(obs, delta) -> Q [N, 1]); TD3<ResidualActor<>,
 // ResidualCritic<>> trains them. For the control loop, ResidualActor::act_into() runs one step
-// at batch 1 from spans into preallocated workspace: no graph, no heap allocation, the same
-// numbers as forward() (tests/policy/residual_test.cpp, tests/alloc/alloc_test.cpp).
+// at batch 1 from spans into preallocated workspace: no graph, no heap allocation, forward()'s
+// numbers to 1e-5 with float weights, or within binary16 rounding with act_precision f16
+// (tests/policy/residual_test.cpp, tests/alloc/alloc_test.cpp).
 #pragma once
 
 #include <algorithm>
@@ -340,6 +341,7 @@ class ResidualActor : public nn::Module {
   /// constructor), so it records no graph and makes no heap allocation; `delta` may be empty.
   /// With act_precision f16 it multiplies by the binary16 copy of the weights (re-encoded
   /// first when a weight changed), so its delta differs from forward()'s by the rounding.
+  /// One actor's workspace serves one caller at a time (copies have their own).
   void act_into(std::span<const T> features, std::span<const T> g, std::span<const T> base, std::span<T> action,
                 std::span<T> delta = {}) {
     constexpr const char* call = "ResidualActor::act_into()";
@@ -351,6 +353,7 @@ class ResidualActor : public nn::Module {
               ShapeError, call, ": expected features ", f, ", g ", c, ", base ", a, ", action ", a,
               " and delta 0 or ", a, " values, got ", features.size(), ", ", g.size(), ", ", base.size(), ", ",
               action.size(), " and ", delta.size());
+    FEC_CHECK(!workspace_.empty(), ValueError, call, ": the actor was default-constructed (no layers)");
     T* x = workspace_.data();
     T* h0 = x + obs_stride_;
     T* h1 = h0 + hidden_stride_;
