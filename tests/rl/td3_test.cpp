@@ -216,4 +216,66 @@ TEST(TD3, ResumesBitwiseFromACheckpoint) {
   std::filesystem::remove(path);
 }
 
+// Q(s, a) = sum_i a_i^2: the target y = gamma * min(Q1', Q2') shows how far the smoothed
+// target actions reach. With noise far above every bound, each a'_i lands on +-its own bound.
+class SumCritic : public fec::nn::Module {
+ public:
+  SumCritic() : lin_({.in = 1, .out = 1}, gen_) {
+    lin_.weight().mutable_value().fill_(1.0f);
+    lin_.bias().mutable_value().fill_(0.0f);
+  }
+  Var<float> forward(const Var<float>&, const Var<float>& a) const { return lin_(fec::sum(a * a, {1}, true)); }
+  void visit(fec::nn::Visitor<float>& v) { v.module("lin", lin_); }
+
+ private:
+  fec::Generator gen_{0};
+  fec::nn::Linear<float> lin_;
+};
+
+TEST(TD3, PerDimensionActionBoundsClipTheTargetActions) {
+  using SumAgent = fec::rl::TD3<PendulumActor, SumCritic, float>;
+  fec::rl::TD3Options o = fec::rl::td3_defaults();
+  o.policy_noise = 1000.0;
+  o.noise_clip = 1000.0;
+  o.max_action = 5.0;
+  o.gamma = 1.0;
+  o.action_bounds = {0.1, 2.0};
+  fec::Generator gen(0);
+  SumAgent agent(PendulumActor(3, 2, 8, 0.05, gen), SumCritic(), SumCritic(), o);
+  fec::rl::TD3Batch<float> b{fec::randn<float>({512, 3}, gen), Tensor<float>::zeros({512, 2}), Tensor<float>::zeros({512, 1}),
+                             fec::randn<float>({512, 3}, gen), Tensor<float>::zeros({512, 1})};
+  const auto s = agent.update(b, gen);
+  // Every row: y = 0.1^2 + 2.0^2 (one bound per dimension); with max_action alone it would be 50.
+  EXPECT_NEAR(s.target_mean, 0.01 + 4.0, 1e-5);
+  o.action_bounds = {};
+  SumAgent scalar(PendulumActor(3, 2, 8, 0.05, gen), SumCritic(), SumCritic(), o);
+  EXPECT_NEAR(scalar.update(b, gen).target_mean, 50.0, 1e-4);
+  // The constructor and update() refuse bounds that do not fit.
+  o.action_bounds = {0.1, -1.0};
+  EXPECT_TRUE(fec::testing::throws_with<fec::ValueError>(
+      [&] { SumAgent(PendulumActor(3, 2, 8, 0.05, gen), SumCritic(), SumCritic(), o); }, {"action_bounds[1]", "-1"}));
+  o.action_bounds = {0.1, 2.0, 1.0};
+  SumAgent three(PendulumActor(3, 2, 8, 0.05, gen), SumCritic(), SumCritic(), o);
+  EXPECT_TRUE(fec::testing::throws_with<fec::ShapeError>([&] { three.update(b, gen); },
+                                                         {"3 action_bounds for actions of 2 dimensions"}));
+  EXPECT_EQ(three.step(), 0);
+}
+
+TEST(TD3, CriticWarmupHoldsTheActorButNotTheCriticTargets) {
+  auto o = fec::rl::td3_defaults();
+  o.critic_warmup = 4;
+  Agent agent = make_agent(5, o);
+  fec::Generator gen(9);
+  const auto actor0 = values(agent.actor());
+  const auto target0 = values(agent.critic1_target());
+  for (int i = 1; i <= 4; ++i) EXPECT_FALSE(agent.update(random_batch(32, gen), gen).actor_updated) << "update " << i;
+  EXPECT_EQ(values(agent.actor()), actor0);
+  EXPECT_NE(values(agent.critic1_target()), target0);
+  EXPECT_FALSE(agent.update(random_batch(32, gen), gen).actor_updated);  // 5: not a delay multiple
+  EXPECT_TRUE(agent.update(random_batch(32, gen), gen).actor_updated);   // 6
+  EXPECT_NE(values(agent.actor()), actor0);
+  o.critic_warmup = -1;
+  EXPECT_TRUE(fec::testing::throws_with<fec::ValueError>([&] { make_agent(5, o); }, {"critic_warmup must be >= 0, got -1"}));
+}
+
 }  // namespace FEC_TEST_UNIT

@@ -4,11 +4,13 @@
 // One update(batch), in the order of sfujim/TD3 (TD3.py, train()):
 //   1. it += 1 (once the forwards of step 3 accepted the batch)
 //   2. under NoGradGuard: noise = clip(N(0, policy_noise * max_action), -noise_clip * max_action,
-//      +noise_clip * max_action); a' = clip(actor_target(s') + noise, -max_action, max_action);
+//      +noise_clip * max_action); a' = clip(actor_target(s') + noise, -max_action, max_action)
+//      (per dimension with action_bounds: -action_bounds[i] .. action_bounds[i]);
 //      y = r + (1 - terminated) * gamma * min(Q1'(s', a'), Q2'(s', a'))
 //   3. critic loss = MSE(Q1(s, a), y) + MSE(Q2(s, a), y); one step of the critic optimizer
 //      (both critics' parameters), gradients clipped to grad_clip_norm when > 0
-//   4. if it % policy_delay == 0: actor loss = -mean Q1(s, actor(s)) (TD3+BC:
+//   4. if it % policy_delay == 0 (and it > critic_warmup, 0 by default; before that only the
+//      critics' soft updates run): actor loss = -mean Q1(s, actor(s)) (TD3+BC:
 //      -lambda mean Q1 + MSE(actor(s), a), lambda = bc_alpha / mean|Q1| detached); one actor
 //      step; then the soft updates theta' <- tau theta + (1 - tau) theta' of both critics,
 //      then the actor (optim::polyak_update).
@@ -82,8 +84,17 @@ struct TD3Options {
   double policy_noise = 0.2;     ///< target policy smoothing std (x max_action)
   double noise_clip = 0.5;       ///< its clip (x max_action)
   double max_action = 1.0;       ///< actions live in [-max_action, max_action]
+  /// Per-dimension bounds of the target actions, |a'_i| <= action_bounds[i], for actors whose
+  /// dimensions have different ranges (the residual's 0.1 arm and 2.0 gripper limits); empty:
+  /// max_action for every dimension. The noises stay scaled by max_action.
+  std::vector<double> action_bounds{};
   double exploration_noise = 0.1;  ///< std of the behaviour noise (x max_action), for the training loop
   index_t start_steps = 25000;     ///< uniform random actions before the policy acts, for the training loop
+  /// Updates at the start that train the critics only (their targets still follow every
+  /// policy_delay updates); the actor steps from update critic_warmup + 1 on. 0: sfujim's
+  /// schedule. For fine-tuning, where an actor that follows an untrained critic walks away
+  /// from a good starting policy.
+  std::int64_t critic_warmup = 0;
   bool td3_bc = false;           ///< TD3+BC actor loss
   double bc_alpha = 2.5;         ///< TD3+BC's alpha
 };
@@ -133,9 +144,13 @@ inline void check_td3_options(const TD3Options& o) {
             ": policy_noise and noise_clip must be >= 0, got ", o.policy_noise, " and ", o.noise_clip);
   FEC_CHECK(o.max_action > 0 && std::isfinite(o.max_action), ValueError, call, ": max_action must be > 0, got ",
             o.max_action);
+  for (std::size_t i = 0; i < o.action_bounds.size(); ++i)
+    FEC_CHECK(o.action_bounds[i] > 0 && std::isfinite(o.action_bounds[i]), ValueError, call, ": action_bounds[", i,
+              "] must be finite and > 0, got ", o.action_bounds[i]);
   FEC_CHECK(o.exploration_noise >= 0, ValueError, call, ": exploration_noise must be >= 0, got ",
             o.exploration_noise);
   FEC_CHECK(o.start_steps >= 0, ValueError, call, ": start_steps must be >= 0, got ", o.start_steps);
+  FEC_CHECK(o.critic_warmup >= 0, ValueError, call, ": critic_warmup must be >= 0, got ", o.critic_warmup);
   FEC_CHECK(o.bc_alpha > 0, ValueError, call, ": bc_alpha must be > 0, got ", o.bc_alpha);
 }
 
@@ -209,7 +224,14 @@ class TD3 {
       const double sigma = options_.policy_noise * options_.max_action, c = options_.noise_clip * options_.max_action;
       for (index_t i = 0; i < noise.numel(); ++i)
         noise[i] = static_cast<T>(std::clamp(gen.normal() * sigma, -c, c));
-      next_action = clamp(next_action + Var<T>(noise), -max_a, max_a);
+      if (options_.action_bounds.empty()) {
+        next_action = clamp(next_action + Var<T>(noise), -max_a, max_a);
+      } else {
+        Tensor<T> hi = Tensor<T>::empty({next_action.size(-1)});
+        for (index_t i = 0; i < hi.numel(); ++i) hi[i] = static_cast<T>(options_.action_bounds[i]);
+        const Var<T> bound(hi);
+        next_action = minimum(maximum(next_action + Var<T>(noise), -bound), bound);
+      }
       const Var<T> next_obs(batch.next_obs);
       const Var<T> q_next = minimum(critic1_target_.forward(next_obs, next_action),
                                     critic2_target_.forward(next_obs, next_action));
@@ -232,7 +254,11 @@ class TD3 {
     stats.q1_mean = mean(q1.value());
     stats.q2_mean = mean(q2.value());
 
-    if (step_ % options_.policy_delay == 0) {
+    if (step_ % options_.policy_delay == 0 && step_ <= options_.critic_warmup) {
+      // Critic warm-up: the targets follow, the actor waits.
+      optim::polyak_update<T>(critic1_target_, critic1_, options_.tau);
+      optim::polyak_update<T>(critic2_target_, critic2_, options_.tau);
+    } else if (step_ % options_.policy_delay == 0) {
       // Built after the critic step: it differentiates through the critic as it is now.
       const std::vector<Var<T>> critic1_params = nn::parameters<T>(critic1_);
       for (Var<T> p : critic1_params) p.set_requires_grad(false);
@@ -314,6 +340,9 @@ class TD3 {
               ": expected obs [N, ...] and action [N, A], got obs ", to_string(b.obs.shape()), " and action ",
               to_string(b.action.shape()));
     const index_t n = b.obs.size(0);
+    FEC_CHECK(options_.action_bounds.empty() || static_cast<index_t>(options_.action_bounds.size()) == b.action.size(1),
+              ShapeError, call, ": ", options_.action_bounds.size(), " action_bounds for actions of ", b.action.size(1),
+              " dimensions");
     FEC_CHECK(b.action.size(0) == n && b.next_obs.shape() == b.obs.shape(), ShapeError, call,
               ": obs ", to_string(b.obs.shape()), ", action ", to_string(b.action.shape()), " and next_obs ",
               to_string(b.next_obs.shape()), " disagree");
