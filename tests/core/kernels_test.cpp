@@ -4,7 +4,11 @@
 // counterparts, reductions, and gemm with transposes, leading dimensions, alpha and beta.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
 #include <numeric>
+#include <string>
 
 #include "fec/core/random.hpp"
 #include "fec/kernels/elementwise.hpp"
@@ -187,6 +191,43 @@ TEST(Kernels, GemmTransposesLeadingDimsAlphaBeta) {
   EXPECT_EQ(c.to_vector(), (std::vector<double>{6, 6, 6, 6}));
   k::gemm<double>(false, false, 2, 2, 0, 1.0, nullptr, 1, nullptr, 2, 0.0, c.data(), 2);
   EXPECT_EQ(c.to_vector(), (std::vector<double>{0, 0, 0, 0}));
+}
+
+// A split product (C cut into kGemmRowBlock-row blocks) packs op(B) once for all blocks; it
+// must give the bits of the per-block products it replaces (one gemm_block per block, which
+// packs op(B) itself). Shapes: depth and width past Eigen's cache blocks (several kc / mc
+// panels), a short last block (m = 300) and one of a single row (m = 129), each transpose
+// pair, beta 0, 1 and 0.5, leading dimensions past the logical width, float and double.
+template <class T>
+void expect_split_gemm_matches_per_block(index_t m, index_t n, index_t kk, T beta) {
+  fec::Generator g(static_cast<std::uint64_t>(m * 7 + n * 3 + kk));
+  for (bool ta : {false, true})
+    for (bool tb : {false, true}) {
+      SCOPED_TRACE(std::to_string(m) + "x" + std::to_string(n) + "x" + std::to_string(kk) + (ta ? " A^T" : " A") +
+                   (tb ? " B^T" : " B") + " beta " + std::to_string(double(beta)));
+      const index_t ar = ta ? kk : m, ac = ta ? m : kk, br = tb ? n : kk, bc = tb ? kk : n;
+      const index_t lda = ac + 1, ldb = bc + 3, ldc = n + 2;
+      const Tensor<T> a = fec::randn<T>({ar, lda}, g), b = fec::randn<T>({br, ldb}, g);
+      Tensor<T> c = fec::randn<T>({m, ldc}, g);
+      Tensor<T> want = c.clone();
+      k::gemm(ta, tb, m, n, kk, T(1.5), a.data(), lda, b.data(), ldb, beta, c.data(), ldc);
+      for (index_t r0 = 0; r0 < m; r0 += k::kGemmRowBlock) {
+        const index_t rows = std::min(k::kGemmRowBlock, m - r0);
+        k::detail::gemm_block(ta, tb, rows, n, kk, T(1.5), ta ? a.data() + r0 : a.data() + r0 * lda, lda, b.data(), ldb,
+                              beta, want.data() + r0 * ldc, ldc);
+      }
+      index_t differing = 0;
+      for (index_t i = 0; i < c.numel(); ++i) differing += c[i] != want[i] || std::signbit(c[i]) != std::signbit(want[i]);
+      EXPECT_EQ(differing, 0);
+    }
+}
+
+TEST(Kernels, SplitGemmGivesThePerBlockProductsBits) {
+  expect_split_gemm_matches_per_block<float>(256, 256, 256, 0.0f);
+  expect_split_gemm_matches_per_block<float>(300, 700, 1100, 1.0f);
+  expect_split_gemm_matches_per_block<float>(129, 90, 800, 0.5f);
+  expect_split_gemm_matches_per_block<double>(192, 520, 600, 0.0);
+  expect_split_gemm_matches_per_block<double>(130, 33, 400, 0.5);
 }
 
 }  // namespace FEC_TEST_UNIT

@@ -2,6 +2,10 @@
 // option checks, and a learning test (Adam fits a linear regression).
 #include <gtest/gtest.h>
 
+#include <bit>
+#include <cstdint>
+#include <vector>
+
 #include <cmath>
 #include <iostream>
 
@@ -23,6 +27,46 @@ TEST(Adam, MatchesTorchInDouble) {
 
 TEST(Adam, MatchesTorchInFloat) {
   for (const char* name : kAdamConfigs) fec::testing::check_parity<float>(name, 1e-5);
+}
+
+TEST(Adam, VectorPathGivesTheScalarLoopsBits) {
+  // adam_kernel runs whole SIMD vectors (in -march builds with AVX2+FMA or AVX-512) and the
+  // rest through adam_element; each element must get the same bits either way, so that the
+  // result does not depend on where a chunk (or the thread count) cuts a parameter. Runs of
+  // odd lengths, every option combination, and zero / negative-zero / tiny / huge gradients.
+  constexpr fec::index_t n = 53;
+  std::vector<float> g0(n), w0(n), m0(n), v0(n), vmax0(n);
+  fec::Generator gen(7);
+  for (fec::index_t i = 0; i < n; ++i) {
+    g0[i] = static_cast<float>(gen.normal()) * (i % 7 == 0 ? 1e-20f : i % 11 == 0 ? 1e6f : 1.0f);
+    w0[i] = static_cast<float>(gen.normal());
+    m0[i] = static_cast<float>(gen.normal()) * 0.1f;
+    v0[i] = static_cast<float>(gen.uniform01()) * 0.01f;
+    vmax0[i] = i % 2 ? v0[i] * 2 : v0[i] * 0.5f;
+  }
+  g0[3] = 0.0f;
+  g0[4] = -0.0f;
+  w0[3] = 0.0f;
+  m0[3] = 0.0f;
+  const fec::optim::detail::AdamConstants<float> c{.b1 = 0.9f, .b2 = 0.999f, .one_minus_b1 = 0.1f,
+                                                   .one_minus_b2 = 0.001f, .eps = 1e-8f,
+                                                   .bias_correction2_sqrt = 0.0447f, .neg_step_size = -3e-3f,
+                                                   .wd = 0.01f, .decay_factor = 0.99999f};
+  for (int bits = 0; bits < 16; ++bits) {
+    const fec::optim::detail::AdamFlags f{.maximize = (bits & 1) != 0, .decoupled = (bits & 2) != 0,
+                                          .l2 = (bits & 6) == 4, .amsgrad = (bits & 8) != 0};
+    std::vector<float> w1 = w0, m1 = m0, v1 = v0, x1 = vmax0, w2 = w0, m2 = m0, v2 = v0, x2 = vmax0;
+    fec::optim::detail::adam_kernel(c, f, 0, n, w1.data(), g0.data(), m1.data(), v1.data(), x1.data());
+    for (fec::index_t i = 0; i < n; ++i)
+      fec::optim::detail::adam_element(c, f, i, w2.data(), g0.data(), m2.data(), v2.data(), x2.data());
+    for (fec::index_t i = 0; i < n; ++i) {
+      EXPECT_EQ(std::bit_cast<std::uint32_t>(w1[i]), std::bit_cast<std::uint32_t>(w2[i])) << bits << " w " << i;
+      EXPECT_EQ(std::bit_cast<std::uint32_t>(m1[i]), std::bit_cast<std::uint32_t>(m2[i])) << bits << " m " << i;
+      EXPECT_EQ(std::bit_cast<std::uint32_t>(v1[i]), std::bit_cast<std::uint32_t>(v2[i])) << bits << " v " << i;
+      EXPECT_EQ(std::bit_cast<std::uint32_t>(x1[i]), std::bit_cast<std::uint32_t>(x2[i])) << bits << " vmax " << i;
+    }
+    EXPECT_NE(w1, w0);  // the update did something
+  }
 }
 
 TEST(Adam, StepIsCountedPerParameter) {

@@ -12,6 +12,7 @@
 
 #include <Eigen/Core>
 
+#include <algorithm>
 #include <cstdlib>
 #include <new>
 
@@ -107,6 +108,84 @@ void gemm_block(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, T a
   else product(am.transpose(), bm.transpose());
 }
 
+/// The row-split product of gemm() (blocks of kGemmRowBlock rows of C, a block per task) for
+/// matrix-matrix shapes, with op(B) packed once instead of once per block. Each full block
+/// makes exactly the calls that gebp_product makes for it — the same blocking (it depends on
+/// the block's shape only), the same packed panels (packing is a copy), the same kernel calls
+/// in the same order — so C gets the same bits; only the repeated packing of op(B), the Eigen
+/// left operand, is gone (a tenth of a TD3 update with 256-wide layers at batch 256). The
+/// last, shorter block, whose blocking can differ, goes through gemm_block itself.
+template <class T, bool TransA, bool TransB>
+void split_gebp_product(index_t m, index_t n, index_t k, T alpha, const T* a, index_t lda, const T* b, index_t ldb,
+                        T beta, T* c, index_t ldc) {
+  using namespace Eigen::internal;
+  using Traits = gebp_traits<T, T>;
+  constexpr int lhs_order = TransB ? Eigen::RowMajor : Eigen::ColMajor;
+  constexpr int rhs_order = TransA ? Eigen::RowMajor : Eigen::ColMajor;
+  using LhsMapper = const_blas_data_mapper<T, Eigen::Index, lhs_order>;
+  using RhsMapper = const_blas_data_mapper<T, Eigen::Index, rhs_order>;
+  using ResMapper = blas_data_mapper<T, Eigen::Index, Eigen::ColMajor, Eigen::Unaligned, 1>;
+  // Eigen's view: rows = n (lhs = op(B)^T), cols = the block's rows of C (rhs = op(A)^T), depth k.
+  Level3Blocking<T> blocking(n, kGemmRowBlock, k);
+  const index_t kc = blocking.kc(), mc = std::min<index_t>(n, blocking.mc()),
+                nc = std::min<index_t>(kGemmRowBlock, blocking.nc());
+  const auto round16 = [](index_t x) { return (x + 15) / 16 * 16; };  // keep every panel 64-byte aligned
+  const index_t i_panels = (n + mc - 1) / mc, k_panels = (k + kc - 1) / kc;
+  const index_t lhs_panel = round16(kc * mc);
+  T* packed_lhs = fec::detail::thread_scratch<T>(fec::detail::ScratchSlot::gemm_shared_lhs,
+                                                 static_cast<std::size_t>(i_panels * k_panels * lhs_panel));
+  gemm_pack_lhs<T, Eigen::Index, LhsMapper, Traits::mr, Traits::LhsProgress, typename Traits::LhsPacket4Packing,
+                lhs_order>
+      pack_lhs;
+  const LhsMapper lhs(b, ldb);
+  for (index_t i2 = 0, ip = 0; i2 < n; i2 += mc, ++ip)
+    for (index_t k2 = 0, kp = 0; k2 < k; k2 += kc, ++kp)
+      pack_lhs(packed_lhs + (ip * k_panels + kp) * lhs_panel, lhs.getSubMapper(i2, k2), std::min(k2 + kc, k) - k2,
+               std::min(i2 + mc, n) - i2);
+
+  const index_t full_blocks = m / kGemmRowBlock, blocks = (m + kGemmRowBlock - 1) / kGemmRowBlock;
+  parallel_for(0, blocks, 1, [&](index_t lo, index_t hi) {
+    for (index_t blk = lo; blk < hi; ++blk) {
+      const index_t r0 = blk * kGemmRowBlock, rows = std::min(kGemmRowBlock, m - r0);
+      const T* a_blk = TransA ? a + r0 : a + r0 * lda;
+      T* c_blk = c + r0 * ldc;
+      if (blk >= full_blocks) {  // exactly what the per-block loop does with it
+        gemm_block(TransA, TransB, rows, n, k, alpha, a_blk, lda, b, ldb, beta, c_blk, ldc);
+        continue;
+      }
+      {  // beta, as gemm_block applies it
+        Eigen::Map<Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>, Eigen::Unaligned,
+                   Eigen::OuterStride<>>
+            cm(c_blk, rows, n, Eigen::OuterStride<>(ldc));
+        if (beta == T(0))
+          cm.setZero();
+        else if (beta != T(1))
+          cm *= beta;
+      }
+      // This block's op(A)^T panels (k2, j2), packed once each; gebp_product packs them once
+      // too when it can (pack_rhs_once), or repacks the same values for every i2.
+      const index_t j_panels = (rows + nc - 1) / nc, rhs_panel = round16(kc * nc);
+      T* packed_rhs = fec::detail::thread_scratch<T>(fec::detail::ScratchSlot::gemm_packing,
+                                                     static_cast<std::size_t>(k_panels * j_panels * rhs_panel));
+      gemm_pack_rhs<T, Eigen::Index, RhsMapper, Traits::nr, rhs_order> pack_rhs;
+      gebp_kernel<T, T, Eigen::Index, ResMapper, Traits::mr, Traits::nr, false, false> gebp;
+      const RhsMapper rhs(a_blk, lda);
+      const ResMapper res(c_blk, ldc, 1);
+      for (index_t k2 = 0, kp = 0; k2 < k; k2 += kc, ++kp)
+        for (index_t j2 = 0, jp = 0; j2 < rows; j2 += nc, ++jp)
+          pack_rhs(packed_rhs + (kp * j_panels + jp) * rhs_panel, rhs.getSubMapper(k2, j2), std::min(k2 + kc, k) - k2,
+                   std::min(j2 + nc, rows) - j2);
+      // Eigen's sequential loop order: i2, then k2 (C accumulates the depth panels in order), then j2.
+      for (index_t i2 = 0, ip = 0; i2 < n; i2 += mc, ++ip)
+        for (index_t k2 = 0, kp = 0; k2 < k; k2 += kc, ++kp)
+          for (index_t j2 = 0, jp = 0; j2 < rows; j2 += nc, ++jp)
+            gebp(res.getSubMapper(i2, j2), packed_lhs + (ip * k_panels + kp) * lhs_panel,
+                 packed_rhs + (kp * j_panels + jp) * rhs_panel, std::min(i2 + mc, n) - i2, std::min(k2 + kc, k) - k2,
+                 std::min(j2 + nc, rows) - j2, alpha);
+    }
+  });
+}
+
 }  // namespace detail
 
 /// Row-major GEMM with leading dimensions; op(X) is X or X^T as trans_x says.
@@ -122,6 +201,15 @@ void gemm(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, T alpha, 
     detail::gemm_block(trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
     return;
   }
+#if !defined(EIGEN_USE_BLAS)  // with a BLAS behind Eigen, gebp_product is not what runs
+  if (n > 1) {  // matrix-matrix blocks (gemm_block's gebp condition holds: rows >= 128, k >= 1)
+    if (!trans_a && !trans_b) detail::split_gebp_product<T, false, false>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+    else if (trans_a && !trans_b) detail::split_gebp_product<T, true, false>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+    else if (!trans_a && trans_b) detail::split_gebp_product<T, false, true>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+    else detail::split_gebp_product<T, true, true>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+    return;
+  }
+#endif
   const index_t blocks = (m + kGemmRowBlock - 1) / kGemmRowBlock;
   parallel_for(0, blocks, 1, [&](index_t lo, index_t hi) {
     for (index_t blk = lo; blk < hi; ++blk) {

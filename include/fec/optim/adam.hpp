@@ -21,7 +21,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <utility>
+
+#if defined(__AVX2__) || defined(__AVX512F__)
+#include <immintrin.h>
+#endif
 
 #include "fec/optim/optimizer.hpp"
 
@@ -47,6 +52,111 @@ struct AdamWOptions {
 };
 
 namespace detail {
+
+/// The per-step constants of one Adam update (in T).
+template <std::floating_point T>
+struct AdamConstants {
+  T b1, b2, one_minus_b1, one_minus_b2, eps, bias_correction2_sqrt, neg_step_size, wd, decay_factor;
+};
+struct AdamFlags {
+  bool maximize, decoupled, l2, amsgrad;
+};
+
+/// a * b + c, fused (one rounding) where the target has FMA, so that the scalar loop and the
+/// SIMD loop below give the same bits.
+template <std::floating_point T>
+inline T adam_madd(T a, T b, T c) {
+#if defined(__FMA__)
+  return std::fma(a, b, c);
+#else
+  return a * b + c;
+#endif
+}
+
+/// One element of the update (the file's formula, in this order of operations).
+template <std::floating_point T>
+inline void adam_element(const AdamConstants<T>& c, const AdamFlags& f, index_t i, T* w, const T* gp, T* m, T* v,
+                         T* vmax) {
+  T g = f.maximize ? -gp[i] : gp[i];
+  if (f.decoupled) w[i] = w[i] * c.decay_factor;
+  if (f.l2) g = adam_madd(c.wd, w[i], g);
+  m[i] = adam_madd(c.b1, m[i], c.one_minus_b1 * g);
+  v[i] = adam_madd(c.b2, v[i], (c.one_minus_b2 * g) * g);
+  T second = v[i];
+  if (f.amsgrad) {
+    vmax[i] = std::max(vmax[i], v[i]);
+    second = vmax[i];
+  }
+  const T denom = std::sqrt(second) / c.bias_correction2_sqrt + c.eps;
+  w[i] = w[i] + c.neg_step_size * m[i] / denom;
+}
+
+/// Elements [lo, hi). For float on AVX2+FMA / AVX-512 targets, whole vectors go through
+/// intrinsics that do exactly adam_element's operations lane by lane (IEEE mul, add, fma, div
+/// and sqrt are correctly rounded, max keeps std::max's operand on NaN), the rest through
+/// adam_element: every element gets the same bits whichever path or chunking it falls in.
+/// Scalar sqrt alone does not vectorise (errno), which made this loop a tenth of a TD3 update.
+template <std::floating_point T>
+inline void adam_kernel(const AdamConstants<T>& c, const AdamFlags& f, index_t lo, index_t hi, T* w, const T* gp,
+                        T* m, T* v, T* vmax) {
+  index_t i = lo;
+#if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
+  if constexpr (std::same_as<T, float>) {
+#if defined(__AVX512F__)
+    using V = __m512;
+    constexpr index_t width = 16;
+    const auto load = [](const float* p) { return _mm512_loadu_ps(p); };
+    const auto store = [](float* p, V x) { _mm512_storeu_ps(p, x); };
+    const auto set1 = [](float x) { return _mm512_set1_ps(x); };
+    const auto mul = [](V a, V b) { return _mm512_mul_ps(a, b); };
+    const auto add = [](V a, V b) { return _mm512_add_ps(a, b); };
+    const auto neg = [](V a) {  // flips the sign bit, as the scalar -g (AVX-512F has no xor_ps)
+      return _mm512_castsi512_ps(_mm512_xor_si512(_mm512_castps_si512(a), _mm512_set1_epi32(INT32_MIN)));
+    };
+    const auto div = [](V a, V b) { return _mm512_div_ps(a, b); };
+    const auto fma = [](V a, V b, V x) { return _mm512_fmadd_ps(a, b, x); };
+    const auto sqrt = [](V a) { return _mm512_sqrt_ps(a); };
+    const auto vmaxf = [](V a, V b) { return _mm512_max_ps(a, b); };
+#else
+    using V = __m256;
+    constexpr index_t width = 8;
+    const auto load = [](const float* p) { return _mm256_loadu_ps(p); };
+    const auto store = [](float* p, V x) { _mm256_storeu_ps(p, x); };
+    const auto set1 = [](float x) { return _mm256_set1_ps(x); };
+    const auto mul = [](V a, V b) { return _mm256_mul_ps(a, b); };
+    const auto add = [](V a, V b) { return _mm256_add_ps(a, b); };
+    const auto neg = [](V a) { return _mm256_xor_ps(a, _mm256_set1_ps(-0.0f)); };  // the scalar -g
+    const auto div = [](V a, V b) { return _mm256_div_ps(a, b); };
+    const auto fma = [](V a, V b, V x) { return _mm256_fmadd_ps(a, b, x); };
+    const auto sqrt = [](V a) { return _mm256_sqrt_ps(a); };
+    const auto vmaxf = [](V a, V b) { return _mm256_max_ps(a, b); };
+#endif
+    const V b1 = set1(c.b1), b2 = set1(c.b2), omb1 = set1(c.one_minus_b1), omb2 = set1(c.one_minus_b2);
+    const V eps = set1(c.eps), bc2 = set1(c.bias_correction2_sqrt), nss = set1(c.neg_step_size);
+    const V wd = set1(c.wd), decay = set1(c.decay_factor);
+    for (; i + width <= hi; i += width) {
+      V g = load(gp + i), wi = load(w + i);
+      if (f.maximize) g = neg(g);
+      if (f.decoupled) wi = mul(wi, decay);
+      if (f.l2) g = fma(wd, wi, g);
+      const V mi = fma(b1, load(m + i), mul(omb1, g));
+      const V vi = fma(b2, load(v + i), mul(mul(omb2, g), g));
+      store(m + i, mi);
+      store(v + i, vi);
+      V second = vi;
+      if (f.amsgrad) {
+        // std::max(vmax, v) returns vmax unless vmax < v; max_ps(v, vmax) returns its second
+        // operand when either is NaN or they are equal: the same value.
+        second = vmaxf(vi, load(vmax + i));
+        store(vmax + i, second);
+      }
+      const V denom = add(div(sqrt(second), bc2), eps);
+      store(w + i, add(wi, div(mul(nss, mi), denom)));
+    }
+  }
+#endif
+  for (; i < hi; ++i) adam_element(c, f, i, w, gp, m, v, vmax);
+}
 
 /// The update shared by Adam and AdamW; `decoupled` picks where weight decay goes.
 template <std::floating_point T, bool decoupled>
@@ -83,30 +193,17 @@ class AdamBase : public Optimizer<T> {
     const T eps = static_cast<T>(options_.eps);
     const bool maximize = options_.maximize;
 
+    const AdamConstants<T> c{.b1 = b1, .b2 = b2, .one_minus_b1 = one_minus_b1, .one_minus_b2 = one_minus_b2,
+                             .eps = eps, .bias_correction2_sqrt = bias_correction2_sqrt,
+                             .neg_step_size = neg_step_size, .wd = wd, .decay_factor = decay_factor};
+    const AdamFlags f{.maximize = maximize, .decoupled = decoupled, .l2 = !decoupled && wd != T(0),
+                      .amsgrad = options_.amsgrad};
     T* w = p.mutable_value().data();
     const T* gp = p.grad().data();
     T* m = s.slots[0].data();
     T* v = s.slots[1].data();
     T* vmax = options_.amsgrad ? s.slots[2].data() : nullptr;
-    detail::for_each_chunk(p.numel(), [=](index_t lo, index_t hi) {
-      for (index_t i = lo; i < hi; ++i) {
-        T g = maximize ? -gp[i] : gp[i];
-        if constexpr (decoupled) {
-          w[i] = w[i] * decay_factor;
-        } else {
-          if (wd != 0) g = g + wd * w[i];
-        }
-        m[i] = m[i] * b1 + one_minus_b1 * g;
-        v[i] = v[i] * b2 + one_minus_b2 * g * g;
-        T second = v[i];
-        if (vmax) {
-          vmax[i] = std::max(vmax[i], v[i]);
-          second = vmax[i];
-        }
-        const T denom = std::sqrt(second) / bias_correction2_sqrt + eps;
-        w[i] = w[i] + neg_step_size * m[i] / denom;
-      }
-    });
+    detail::for_each_chunk(p.numel(), [=](index_t lo, index_t hi) { adam_kernel(c, f, lo, hi, w, gp, m, v, vmax); });
   }
 
  private:
