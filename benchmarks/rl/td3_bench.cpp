@@ -64,9 +64,11 @@ class Critic : public fec::nn::Module {
   fec::nn::Linear<float> l1_, l2_, l3_;
 };
 
-// Multiply-adds of one iteration, for the GFLOPS counter: per update the no-grad target pass
-// (actor' + two critics', forward only) and the critics' forward + backward (3x forward);
-// per cycle one actor step: actor forward + backward (3x), Q1 forward + input backward (2x).
+// Floating-point operations (2 per multiply-add) of one iteration, for the GFLOPS counter:
+// per update the no-grad target pass (actor' and both critics', forward only) and the
+// critics' forward + backward (3x forward); per cycle one actor step: actor forward +
+// backward (3x), Q1 forward + input backward (2x). The same count on both sides (the
+// sfujim variant's extra Q1 weight gradients are not counted).
 double td3_flops() {
   const double actor = 2.0 * kBatch * (kObs * kHidden + kHidden * kHidden + kHidden * kAct);
   const double critic = 2.0 * kBatch * ((kObs + kAct) * kHidden + kHidden * kHidden + kHidden);
