@@ -1,6 +1,7 @@
 // kitchen_bc: behaviour cloning with Future-Experience Conditioning in the analytic kitchen.
 //
-// Records `--demos` scripted-expert demonstrations per task (training seeds 1000 t + i), trains
+// Records `--demos` scripted-expert demonstrations per task (training seeds 1000 t + i; or loads
+// them from a kitchen_record dataset, --dataset), trains
 // one BCPolicy over all the tasks (task embedding c) on GT futures with a frozen frame encoder,
 // then rolls it out closed loop on held-out seeds (500000 + 1000 t + i) under GTFuture, NoFuture
 // (the null future) and WrongFuture (the next task's demonstration), and prints the success
@@ -10,6 +11,7 @@
 //
 //   kitchen_bc [--tasks open_drawer,close_drawer,turn_on_led] [--demos 50] [--eval 20]
 //                  [--epochs 80] [--seed 0] [--out kitchen_bc.safetensors] [--json kitchen_bc.json]
+//                  [--dataset DIR] [--no-future-model] [--quiet]
 #include <CLI/CLI.hpp>
 #include <chrono>
 #include <cstdio>
@@ -43,11 +45,13 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 int main(int argc, char** argv) {
   CLI::App app{"fec kitchen BC: train a future-conditioned BC policy on expert demonstrations, evaluate it closed loop"};
   std::string tasks_arg = "open_drawer,close_drawer,turn_on_led", out = "kitchen_bc.safetensors", json_path = "kitchen_bc.json";
+  std::string dataset_dir;
   int demos = 50, eval = 20, epochs = 80, patience = 10;
   std::uint64_t seed = 0;
   bool no_future_model = false, quiet = false;
   app.add_option("--tasks", tasks_arg, "comma-separated task names (kitchen/tasks.hpp)");
   app.add_option("--demos", demos, "expert demonstrations per task")->check(CLI::Range(2, 100000));
+  app.add_option("--dataset", dataset_dir, "train on a dataset written by kitchen_record instead of recording (kitchen::load_dataset)");
   app.add_option("--eval", eval, "held-out evaluation episodes per task and condition")->check(CLI::Range(1, 100000));
   app.add_option("--epochs", epochs, "at most this many epochs")->check(CLI::Range(1, 100000));
   app.add_option("--patience", patience, "early stopping patience in epochs (0: off)")->check(CLI::Range(0, 100000));
@@ -64,22 +68,35 @@ int main(int argc, char** argv) {
     const index_t n_tasks = static_cast<index_t>(tasks.size());
     kitchen::KitchenBCPolicy policy = kitchen::make_kitchen_bc_policy(n_tasks, !no_future_model, seed);
 
-    // Demonstrations, encoded as they are recorded (the frames are not kept).
+    // Demonstrations, encoded as they are recorded or loaded (the frames are not kept).
     const auto t_rec = std::chrono::steady_clock::now();
     fec::policy::BCDataset<float> data(policy);
     int failed = 0;
-    for (index_t t = 0; t < n_tasks; ++t) {
-      fec::ProgressBar bar("recording " + std::string(kitchen::task_name(tasks[t])), demos, stderr, !quiet);
-      for (int i = 0; i < demos; ++i) {
-        const kitchen::Episode ep = kitchen::record_episode(tasks[t], 1000 * std::uint64_t(t) + std::uint64_t(i));
-        if (!ep.succeeded()) {
-          ++failed;  // the expert's failures are not demonstrations
-        } else {
-          data.add(policy, kitchen::to_bc_demo(ep, t));
-        }
-        bar.update(i + 1);
+    auto add = [&](const kitchen::Episode& ep, index_t t) {
+      if (!ep.succeeded()) {
+        ++failed;  // the expert's failures are not demonstrations
+      } else {
+        data.add(policy, kitchen::to_bc_demo(ep, t));
       }
-      bar.finish();
+    };
+    if (!dataset_dir.empty()) {
+      // A dataset written by kitchen_record: the episodes of the listed tasks, the first --demos of each.
+      const std::vector<kitchen::Episode> episodes = kitchen::load_dataset(dataset_dir);
+      std::vector<int> taken(static_cast<std::size_t>(n_tasks), 0);
+      for (const kitchen::Episode& ep : episodes)
+        for (index_t t = 0; t < n_tasks; ++t)
+          if (ep.task == tasks[t] && taken[t] < demos) {
+            FEC_CHECK(ep.frames[0].width == 64 && ep.frames[0].height == 64, fec::ValueError, "kitchen_bc: ",
+                      dataset_dir, " holds ", ep.frames[0].width, "x", ep.frames[0].height,
+                      " frames; the policy is evaluated on 64x64 (record with --size 64)");
+            add(ep, t);
+            ++taken[t];
+          }
+      for (index_t t = 0; t < n_tasks; ++t)
+        FEC_CHECK(taken[t] > 0, fec::ValueError, "kitchen_bc: ", dataset_dir, " has no episode of ",
+                  kitchen::task_name(tasks[t]));
+    } else {
+      failed = kitchen::record_bc_demos(policy, data, tasks, demos, !quiet);
     }
     std::printf("fec kitchen BC: %ld demonstrations (%d expert failures dropped), %ld samples, recorded and encoded in %.1f s\n",
                 static_cast<long>(data.num_segments()), failed, static_cast<long>(data.num_samples()), seconds_since(t_rec));
@@ -105,28 +122,15 @@ int main(int argc, char** argv) {
     std::printf("\nsuccess on %d held-out seeds per task:\n  %-22s", eval, "task");
     for (auto c : conditions) std::printf(" %12s", std::string(fec::conditioning::to_string(c)).c_str());
     std::printf("\n");
+    const auto wins = kitchen::evaluate_bc(policy, tasks, eval, conditions, !quiet);
     std::vector<int> total(conditions.size(), 0);
     for (index_t t = 0; t < n_tasks; ++t) {
-      std::vector<int> wins(conditions.size(), 0);
-      fec::ProgressBar bar("evaluating " + std::string(kitchen::task_name(tasks[t])), eval, stderr, !quiet);
-      for (int i = 0; i < eval; ++i) {
-        const std::uint64_t s = 500000 + 1000 * std::uint64_t(t) + std::uint64_t(i);
-        const kitchen::Episode gt = kitchen::record_episode(tasks[t], s);
-        const kitchen::TaskId other = tasks[(t + 1) % n_tasks] == tasks[t] ? tasks[t] : tasks[(t + 1) % n_tasks];
-        const kitchen::Episode wrong = kitchen::record_episode(other, s);
-        for (std::size_t c = 0; c < conditions.size(); ++c) {
-          const kitchen::Episode* src = conditions[c] == FutureCondition::wrong_future ? &wrong : &gt;
-          wins[c] += kitchen::run_bc_episode(policy, tasks[t], t, s, conditions[c], src).success ? 1 : 0;
-        }
-        bar.update(i + 1);
-      }
-      bar.finish();
       nlohmann::json row{{"task", std::string(kitchen::task_name(tasks[t]))}, {"episodes", eval}};
       std::printf("  %-22s", std::string(kitchen::task_name(tasks[t])).c_str());
       for (std::size_t c = 0; c < conditions.size(); ++c) {
-        total[c] += wins[c];
-        row[std::string(fec::conditioning::to_string(conditions[c]))] = double(wins[c]) / eval;
-        std::printf(" %11.1f%%", 100.0 * wins[c] / eval);
+        total[c] += wins[t][c];
+        row[std::string(fec::conditioning::to_string(conditions[c]))] = double(wins[t][c]) / eval;
+        std::printf(" %11.1f%%", 100.0 * wins[t][c] / eval);
       }
       std::printf("\n");
       results["tasks"].push_back(row);

@@ -100,7 +100,7 @@ int main(int argc, char** argv) {
     to.eval_every = eval_every;
     to.eval_episodes = eval;
     to.train_seed = 2000000;
-    to.eval_seed = 500000 + 1000 * static_cast<std::uint64_t>(task_id);
+    to.eval_seed = kitchen::bc_eval_seed(task_id, 0);
     to.seed = seed;
     to.csv = csv;
     to.jsonl = jsonl;

@@ -10,3 +10,4 @@
 #include "fec/conditioning.hpp"
 #include "fec/grounding.hpp"
 #include "fec/rl.hpp"
+#include "fec/policy.hpp"

@@ -2,7 +2,7 @@
 # generic per-folder rule because it needs the kitchen's include directory; that directory is
 # added directly so the tests build even when FEC_BUILD_EXAMPLES is off.
 file(GLOB kitchen_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
-list(FILTER kitchen_test_srcs EXCLUDE REGEX "/env_alloc_test\\.cpp$")
+list(FILTER kitchen_test_srcs EXCLUDE REGEX "/env_alloc_test\\.cpp$|_long_test\\.cpp$")
 add_executable(fec_kitchen_tests ${kitchen_test_srcs})
 target_include_directories(fec_kitchen_tests PRIVATE ${PROJECT_SOURCE_DIR}/examples/kitchen)
 target_link_libraries(fec_kitchen_tests PRIVATE fec_test_support)
@@ -18,3 +18,10 @@ add_executable(fec_kitchen_alloc_tests ${CMAKE_CURRENT_SOURCE_DIR}/env_alloc_tes
 target_include_directories(fec_kitchen_alloc_tests PRIVATE ${PROJECT_SOURCE_DIR}/examples/kitchen)
 target_link_libraries(fec_kitchen_alloc_tests PRIVATE fec_test_support)
 gtest_discover_tests(fec_kitchen_alloc_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS kitchen)
+
+# fec_kitchen_long_tests (label long, out of the default run): the BC check of kitchen_bc,
+# minutes of recording, training and closed-loop evaluation.
+add_executable(fec_kitchen_long_tests ${CMAKE_CURRENT_SOURCE_DIR}/bc_long_test.cpp)
+target_include_directories(fec_kitchen_long_tests PRIVATE ${PROJECT_SOURCE_DIR}/examples/kitchen)
+target_link_libraries(fec_kitchen_long_tests PRIVATE fec_test_support)
+gtest_discover_tests(fec_kitchen_long_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS long TIMEOUT 3600)

@@ -247,4 +247,57 @@ BCEpisodeResult run_bc_episode(Policy& policy, TaskId task, index_t task_id, std
   }
 }
 
+/// Training seeds of kitchen_bc's demonstrations (task index t of its list, demonstration i)
+/// and the held-out seeds it and kitchen_bcrl evaluate on; the two ranges never meet.
+inline std::uint64_t bc_train_seed(index_t t, int i) { return 1000 * std::uint64_t(t) + std::uint64_t(i); }
+inline std::uint64_t bc_eval_seed(index_t t, int i) { return 500000 + 1000 * std::uint64_t(t) + std::uint64_t(i); }
+
+/// Records `demos` expert episodes of each task (seeds bc_train_seed) and adds the successful
+/// ones to `data` as task ids 0..; returns how many the expert failed (not added).
+template <class Policy>
+int record_bc_demos(Policy& policy, policy::BCDataset<float>& data, const std::vector<TaskId>& tasks, int demos,
+                    bool progress = true, const RecordOptions& rec = {}) {
+  int failed = 0;
+  for (std::size_t t = 0; t < tasks.size(); ++t) {
+    ProgressBar bar("recording " + std::string(task_name(tasks[t])), demos, stderr, progress);
+    for (int i = 0; i < demos; ++i) {
+      const Episode ep = record_episode(tasks[t], bc_train_seed(static_cast<index_t>(t), i), rec);
+      if (ep.succeeded()) data.add(policy, to_bc_demo(ep, static_cast<index_t>(t)));
+      else ++failed;  // the expert's failures are not demonstrations
+      bar.update(i + 1);
+    }
+    bar.finish();
+  }
+  return failed;
+}
+
+/// Successes of `policy` on `episodes` held-out seeds (bc_eval_seed) per task (rows, in the
+/// order of `tasks`, task id = index) and condition (columns). WrongFuture reads the next
+/// task's demonstration from the same seed.
+template <class Policy>
+std::vector<std::vector<int>> evaluate_bc(Policy& policy, const std::vector<TaskId>& tasks, int episodes,
+                                         const std::vector<conditioning::FutureCondition>& conditions,
+                                         bool progress = true, const BCEvalOptions& opt = {}) {
+  using conditioning::FutureCondition;
+  std::vector<std::vector<int>> wins(tasks.size(), std::vector<int>(conditions.size(), 0));
+  for (std::size_t t = 0; t < tasks.size(); ++t) {
+    ProgressBar bar("evaluating " + std::string(task_name(tasks[t])), episodes, stderr, progress);
+    for (int i = 0; i < episodes; ++i) {
+      const std::uint64_t s = bc_eval_seed(static_cast<index_t>(t), i);
+      const Episode gt = record_episode(tasks[t], s, opt.record);
+      Episode wrong;
+      for (FutureCondition c : conditions)
+        if (c == FutureCondition::wrong_future && wrong.frames.empty())
+          wrong = record_episode(tasks[(t + 1) % tasks.size()], s, opt.record);
+      for (std::size_t c = 0; c < conditions.size(); ++c) {
+        const Episode* src = conditions[c] == FutureCondition::wrong_future ? &wrong : &gt;
+        wins[t][c] += run_bc_episode(policy, tasks[t], static_cast<index_t>(t), s, conditions[c], src, opt).success;
+      }
+      bar.update(i + 1);
+    }
+    bar.finish();
+  }
+  return wins;
+}
+
 }  // namespace fec::kitchen

@@ -55,7 +55,9 @@ concept ResidualTask = requires(E& e, std::uint64_t seed, std::span<const T> act
 };
 
 struct ResidualTrainOptions {
-  rl::TD3Options td3 = rl::fec_finetune();  ///< batch, lrs, noises, warm-up (start_steps)
+  /// For building the agent (residual_td3_options()); the loop reads the agent's own options
+  /// (batch, exploration noise, warm-up start_steps).
+  rl::TD3Options td3 = rl::fec_finetune();
   index_t total_steps = 140000;    ///< environment steps
   index_t update_after = 2000;     ///< transitions in the buffer before the first update
   int updates_per_step = 1;
@@ -66,7 +68,7 @@ struct ResidualTrainOptions {
   std::uint64_t train_seed = 0;    ///< first training episode's seed (then +1 per episode)
   std::uint64_t eval_seed = 1000000;  ///< evaluation episodes use eval_seed + i, the same at every evaluation
   std::uint64_t seed = 0;          ///< the loop's generator: warm-up deltas, exploration, TD3's noise, sampling
-  rl::FecRewardOptions reward{};
+  rl::FecRewardOptions reward{};  ///< its action_dim is taken from the actor
   std::filesystem::path csv{};     ///< evaluation log (step, success_rate, ...) when set
   std::filesystem::path jsonl{};   ///< the same as JSON lines when set
   bool progress = true;
@@ -90,15 +92,15 @@ struct ResidualTrainResult {
 };
 
 namespace detail {
-inline void check_residual_train_options(const ResidualTrainOptions& o) {
+inline void check_residual_train_options(const ResidualTrainOptions& o, index_t batch_size) {
   constexpr const char* call = "train_residual()";
   FEC_CHECK(o.total_steps >= 1, ValueError, call, ": total_steps must be >= 1, got ", o.total_steps);
   FEC_CHECK(o.update_after >= 1, ValueError, call, ": update_after must be >= 1, got ", o.update_after);
   FEC_CHECK(o.updates_per_step >= 0, ValueError, call, ": updates_per_step must be >= 0, got ", o.updates_per_step);
-  FEC_CHECK(o.buffer_capacity >= o.td3.batch_size, ValueError, call, ": buffer_capacity ", o.buffer_capacity,
-            " is smaller than the batch ", o.td3.batch_size);
-  FEC_CHECK(o.update_after >= o.td3.batch_size, ValueError, call, ": update_after ", o.update_after,
-            " must be at least the batch size ", o.td3.batch_size);
+  FEC_CHECK(o.buffer_capacity >= batch_size, ValueError, call, ": buffer_capacity ", o.buffer_capacity,
+            " is smaller than the batch ", batch_size);
+  FEC_CHECK(o.update_after >= batch_size, ValueError, call, ": update_after ", o.update_after,
+            " must be at least the batch size ", batch_size);
   FEC_CHECK(o.exploration_clip > 0, ValueError, call, ": exploration_clip must be > 0, got ", o.exploration_clip);
   FEC_CHECK(o.eval_every >= 1 && o.eval_episodes >= 1, ValueError, call,
             ": eval_every and eval_episodes must be >= 1, got ", o.eval_every, " and ", o.eval_episodes);
@@ -117,12 +119,13 @@ inline rl::TD3Options residual_td3_options(const ResidualActorOptions& actor, rl
 }
 
 /// Success rate, mean return and mean length of `episodes` episodes with the deterministic
-/// residual (delta = actor(obs)); seeds first_seed + i.
+/// residual (delta = actor(obs)); seeds first_seed + i. The reward's action_dim is the actor's.
 template <std::floating_point T, class Task>
   requires ResidualTask<Task, T>
 ResidualEvalLog evaluate_residual(ResidualActor<T>& actor, Task& task, int episodes, std::uint64_t first_seed,
-                                  const rl::FecRewardOptions& reward = {}) {
+                                  rl::FecRewardOptions reward = {}) {
   const std::size_t a = static_cast<std::size_t>(actor.options().action_dim);
+  reward.action_dim = actor.options().action_dim;
   std::vector<T> action(a), delta(a);
   ResidualEvalLog log;
   for (int e = 0; e < episodes; ++e) {
@@ -152,11 +155,13 @@ ResidualEvalLog evaluate_residual(ResidualActor<T>& actor, Task& task, int episo
 template <std::floating_point T, class Task>
   requires ResidualTask<Task, T>
 ResidualTrainResult train_residual(ResidualTD3<T>& agent, Task& task, Task& eval_task, const ResidualTrainOptions& opt) {
-  detail::check_residual_train_options(opt);
+  detail::check_residual_train_options(opt, agent.options().batch_size);
   ResidualActor<T>& actor = agent.actor();
   const index_t f = actor.options().feature_dim, c = actor.options().cond_dim, a = actor.options().action_dim;
   const index_t d = actor.obs_dim();
   const std::vector<double>& scale = actor.options().delta_scale;
+  rl::FecRewardOptions reward_opt = opt.reward;
+  reward_opt.action_dim = a;
   FEC_CHECK(agent.options().action_bounds.empty() || agent.options().action_bounds == scale, ValueError,
             "train_residual(): the TD3 agent's action_bounds must be the actor's delta_scale (residual_td3_options())");
   rl::ReplayBuffer<T> buffer(opt.buffer_capacity, {{"obs", {d}}, {"delta", {a}}, {"reward", {1}}, {"next_obs", {d}},
@@ -191,7 +196,7 @@ ResidualTrainResult train_residual(ResidualTD3<T>& agent, Task& task, Task& eval
   double critic_sum = 0, actor_sum = 0, q_sum = 0;
   std::int64_t n_updates = 0, n_actor = 0;
   auto evaluate = [&](index_t step) {
-    ResidualEvalLog log = evaluate_residual<T>(actor, eval_task, opt.eval_episodes, opt.eval_seed, opt.reward);
+    ResidualEvalLog log = evaluate_residual<T>(actor, eval_task, opt.eval_episodes, opt.eval_seed, reward_opt);
     log.step = step;
     log.updates = agent.step();
     log.critic_loss = n_updates ? critic_sum / double(n_updates) : 0.0;
@@ -234,7 +239,7 @@ ResidualTrainResult train_residual(ResidualTD3<T>& agent, Task& task, Task& eval
     }
     compose_action_into<T>(base, delta, action);
     const rl::FecRewardEvents ev = task.step(std::span<const T>(action));
-    const rl::FecStepReward r = rl::fec_reward<T>(std::span<const T>(delta), ev, opt.reward);
+    const rl::FecStepReward r = rl::fec_reward<T>(std::span<const T>(delta), ev, reward_opt);
     read_obs(next_obs);
     const T reward = static_cast<T>(r.reward), terminated = r.terminated ? T(1) : T(0);
     buffer.add({std::span<const T>(obs), std::span<const T>(delta), std::span<const T>(&reward, 1),
