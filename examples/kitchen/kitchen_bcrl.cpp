@@ -7,10 +7,12 @@
 // evaluations every --eval-every steps on the held-out seeds kitchen_bc evaluates on
 // (500000 + 1000 t + i), so step 0's figure is BC alone. Hyperparameters are rl::fec_finetune()
 // (the paper's) unless a flag changes them; the evaluation curve goes to CSV and JSON lines.
+// At the end, BC alone and BC+RL run on --final-eval further held-out seeds, the same for both.
 //
 //   kitchen_bcrl --bc kitchen_bc.safetensors [--tasks open_drawer,close_drawer,turn_on_led]
 //                [--task turn_on_led] [--steps 20000] [--warmup 4000] [--update-after 2000]
-//                [--eval-every 2000] [--eval 50] [--lr 5e-5] [--hidden 512,512,256] [--seed 0]
+//                [--eval-every 2000] [--eval 50] [--final-eval 200] [--lr 5e-5] [--critic-lr 0]
+//                [--critic-warmup 0] [--hidden 512,512,256] [--seed 0] [--out kitchen_bcrl.safetensors]
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <sstream>
@@ -38,7 +40,8 @@ int main(int argc, char** argv) {
   std::string bc_path = "kitchen_bc.safetensors", tasks_arg = "open_drawer,close_drawer,turn_on_led", task_arg = "turn_on_led";
   std::string hidden_arg = "512,512,256", csv = "kitchen_bcrl.csv", jsonl = "kitchen_bcrl.jsonl";
   index_t steps = 20000, warmup = 4000, update_after = 2000, eval_every = 2000, buffer = 150000;
-  int eval = 50;
+  int eval = 50, final_eval = 200;
+  std::string out = "kitchen_bcrl.safetensors";
   double lr = 5e-5, critic_lr = 0;
   std::int64_t critic_warmup = 0;
   std::uint64_t seed = 0;
@@ -52,6 +55,9 @@ int main(int argc, char** argv) {
   app.add_option("--buffer", buffer, "replay capacity");
   app.add_option("--eval-every", eval_every, "environment steps between evaluations");
   app.add_option("--eval", eval, "evaluation episodes (held-out seeds)")->check(CLI::Range(1, 100000));
+  app.add_option("--final-eval", final_eval, "episodes of the closing paired comparison, BC alone vs BC+RL (0: none)")
+      ->check(CLI::Range(0, 100000));
+  app.add_option("--out", out, "where the fine-tuned residual actor is written (safetensors)");
   app.add_option("--lr", lr, "actor learning rate (and the critics', unless --critic-lr)");
   app.add_option("--critic-lr", critic_lr, "critic learning rate (0: --lr)");
   app.add_option("--critic-warmup", critic_warmup, "TD3 updates that train the critics only before the actor moves");
@@ -119,6 +125,18 @@ int main(int argc, char** argv) {
     std::printf("BC alone %.1f%% -> BC+RL %.1f%% on %d held-out seeds, %ld training episodes in %.1f s\n",
                 100 * r.evaluations.front().success_rate, 100 * r.evaluations.back().success_rate, eval,
                 static_cast<long>(r.episodes), r.seconds);
+    fec::io::save_tensors(out, fec::nn::state_dict<float>(agent.actor()), {{"producer", "kitchen_bcrl"}});
+    if (final_eval > 0) {
+      // Paired: the same fresh held-out seeds (none of the periodic evaluation's) for BC alone
+      // (an untrained residual actor: delta = 0) and for the fine-tuned actor.
+      const std::uint64_t first = kitchen::bc_eval_seed(task_id, eval);
+      fec::Generator g0(seed);
+      fec::policy::ResidualActor<float> zero(ao, g0);
+      const auto before = fec::policy::evaluate_residual<float>(zero, eval_task, final_eval, first);
+      const auto after = fec::policy::evaluate_residual<float>(agent.actor(), eval_task, final_eval, first);
+      std::printf("final comparison on %d further held-out seeds: BC alone %.1f%%, BC+RL %.1f%% (mean return %.1f -> %.1f)\n",
+                  final_eval, 100 * before.success_rate, 100 * after.success_rate, before.mean_return, after.mean_return);
+    }
     return 0;
   } catch (const fec::Error& e) {
     std::fprintf(stderr, "kitchen_bcrl: %s\n", e.what());

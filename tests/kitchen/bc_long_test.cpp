@@ -3,7 +3,7 @@
 // trained on GT futures (frozen encoder, 80 epochs at most, early stopping), then 50 closed-loop
 // episodes per task on held-out seeds under GTFuture: each task reaches at least 80% success.
 // The NoFuture (null future) and WrongFuture figures are printed, and asserted below GTFuture's
-// mean, the paper's Table I pattern. About three minutes on two cores.
+// mean, the paper's Table I pattern. About 50 s on one core (OMP_NUM_THREADS=1).
 #include <gtest/gtest.h>
 
 #include <cstdio>
