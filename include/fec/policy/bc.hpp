@@ -198,7 +198,7 @@ class BCPolicy : public nn::Module {
     const Tensor<T> arm = out.arm.value(), grip = out.gripper.value();
     const index_t n = arm.size(0), h = arm.size(1), a = options_.arm_dim;
     Tensor<T> actions = Tensor<T>::empty({n, h, a + 1});
-    first_actions_into(arm.data(), grip.data(), n * h, actions.data());
+    raw_actions_into(arm.data(), grip.data(), n * h, actions.data());
     return actions;
   }
 
@@ -207,7 +207,7 @@ class BCPolicy : public nn::Module {
     const Tensor<T> arm = out.arm.value(), grip = out.gripper.value();
     const index_t n = arm.size(0), h = options_.chunk, a = options_.arm_dim;
     Tensor<T> actions = Tensor<T>::empty({n, a + 1});
-    for (index_t r = 0; r < n; ++r) first_actions_into(arm.data() + r * h * a, grip.data() + r * h, 1, actions.data() + r * (a + 1));
+    for (index_t r = 0; r < n; ++r) raw_actions_into(arm.data() + r * h * a, grip.data() + r * h, 1, actions.data() + r * (a + 1));
     return actions;
   }
 
@@ -255,7 +255,7 @@ class BCPolicy : public nn::Module {
 
  private:
   // rows of (arm [a] z-scored, gripper logit) -> raw actions [a + 1]
-  void first_actions_into(const T* arm, const T* grip, index_t rows, T* out) const {
+  void raw_actions_into(const T* arm, const T* grip, index_t rows, T* out) const {
     const index_t a = options_.arm_dim;
     const T* m = action_mean_.value().data();
     const T* s = action_std_.value().data();
