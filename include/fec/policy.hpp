@@ -6,5 +6,6 @@
 #include "fec/policy/bc_trainer.hpp"
 #include "fec/policy/flow_matching.hpp"
 #include "fec/policy/flow_stream.hpp"
+#include "fec/policy/flow_velocity.hpp"
 #include "fec/policy/residual.hpp"
 #include "fec/policy/residual_trainer.hpp"

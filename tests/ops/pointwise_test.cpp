@@ -59,6 +59,7 @@ TEST(Pointwise, SquareAbsNegRelu) {
   EXPECT_EQ(fec::square(x).value().to_vector(), (std::vector<double>{4, 0.25, 0, 0.25, 9}));
   EXPECT_EQ(fec::abs(x).value().to_vector(), (std::vector<double>{2, 0.5, 0, 0.5, 3}));
   EXPECT_EQ(fec::relu(x).value().to_vector(), (std::vector<double>{0, 0, 0, 0.5, 3}));
+  EXPECT_TRUE(std::isnan(fec::relu(Var<double>(T1::from({1}, {std::nan("")}))).value().at({0})));  // as torch.relu
   EXPECT_EQ(fec::leaky_relu(x, 0.1).value().to_vector(), (std::vector<double>{-0.2, -0.05, 0, 0.5, 3}));
   EXPECT_EQ(fec::clamp(x, -1.0, 1.0).value().to_vector(), (std::vector<double>{-1, -0.5, 0, 0.5, 1}));
 }

@@ -313,4 +313,33 @@ TEST(BCTrainer, StopsEarlyAfterPatienceEpochs) {
   EXPECT_EQ(static_cast<int>(r.history.size()), r.best_epoch + 3);
 }
 
+TEST(BCTrainer, ANonFiniteLossStopsOrIsSkippedAndCounted) {
+  // Task 1's embedding row is NaN: every batch holding a task-1 sample has a NaN loss (and
+  // NaN gradients).
+  auto poisoned = [] {
+    Policy p = tiny_policy(4);
+    for (auto& [name, v] : fec::nn::named_parameters<float>(p))
+      if (name == "task.weight") v.mutable_value().at({1, 0}) = std::nanf("");
+    return p;
+  };
+  Policy p = poisoned();
+  fec::policy::BCDataset<float> data(p);
+  for (int i = 0; i < 8; ++i) data.add(p, toy_demo(6, i % 2 == 0 ? 0 : 3, 0.5f, i < 6 ? 0 : 1));
+  EXPECT_TRUE(throws_with<fec::ValueError>(
+      [&] { fec::policy::train_bc(p, data, {.batch_size = 4, .epochs = 1, .patience = 0, .progress = false}); },
+      {"train_bc(): epoch 1 step ", "the loss is nan", "skip_non_finite"}));
+  Policy q = poisoned();
+  fec::policy::BCTrainOptions o;
+  o.batch_size = 4;
+  o.epochs = 2;
+  o.patience = 0;
+  o.progress = false;
+  o.skip_non_finite = true;
+  const auto r = fec::policy::train_bc(q, data, o);
+  const long steps = 2 * static_cast<long>(data.samples(r.train_segments).size() / 4);  // 2 epochs
+  EXPECT_GT(r.skipped_batches, 0);
+  EXPECT_LT(r.skipped_batches, steps);
+  EXPECT_TRUE(std::isfinite(r.history[0].train_loss));
+}
+
 }  // namespace FEC_TEST_UNIT

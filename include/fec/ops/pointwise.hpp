@@ -78,10 +78,11 @@ Var<T> sigmoid(const Var<T>& a) {
   return ops::detail::pointwise(a, "sigmoid", [](T x) { return ops::detail::stable_sigmoid(x); },
                                 [](T, T y) { return y * (T(1) - y); });
 }
-/// max(x, 0); the gradient at 0 is 0.
+/// max(x, 0); the gradient at 0 is 0. A NaN stays NaN, as in torch.relu, so a poisoned
+/// activation reaches the loss instead of vanishing.
 template <std::floating_point T>
 Var<T> relu(const Var<T>& a) {
-  return ops::detail::pointwise(a, "relu", [](T x) { return x > 0 ? x : T(0); },
+  return ops::detail::pointwise(a, "relu", [](T x) { return x > 0 || std::isnan(x) ? x : T(0); },
                                 [](T x, T) { return x > 0 ? T(1) : T(0); });
 }
 template <std::floating_point T>

@@ -18,7 +18,8 @@
 // statistics from the training segments' actions, and trains every parameter but the
 // encoder's with AdamW and gradient-norm clipping (the authors' wd 1e-4, clip 1.0, batch 64,
 // 80 epochs), keeping the weights of the best validation epoch and stopping after `patience`
-// epochs without improvement.
+// epochs without improvement. A non-finite loss or gradient stops it with an error naming the
+// epoch, the step and the parameter, or, with skip_non_finite, skips that batch and counts it.
 #pragma once
 
 #include <algorithm>
@@ -215,6 +216,9 @@ struct BCTrainOptions {
   std::uint64_t seed = 0;        ///< the split and the batch order
   std::filesystem::path checkpoint{};  ///< when set, the best weights are written here (safetensors)
   bool progress = true;          ///< a progress bar per epoch on stderr
+  /// A non-finite loss or gradient: false (default) stops with a ValueError naming the epoch,
+  /// the step and the parameter; true skips the batch (no optimizer step) and counts it.
+  bool skip_non_finite = false;
   BCLossOptions loss{};
 };
 
@@ -230,6 +234,7 @@ struct BCTrainResult {
   double best_val_loss = std::numeric_limits<double>::quiet_NaN();
   bool stopped_early = false;
   std::vector<index_t> train_segments, val_segments;
+  std::int64_t skipped_batches = 0;  ///< batches skipped for a non-finite loss or gradient
   double seconds = 0;
 };
 
@@ -307,8 +312,24 @@ BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOp
 
   // Every parameter but the (frozen) encoder's.
   std::vector<Var<T>> params;
+  std::vector<std::string> names;
   for (auto& [name, p] : nn::named_parameters<T>(policy))
-    if (name.rfind("encoder.", 0) != 0) params.push_back(p);
+    if (name.rfind("encoder.", 0) != 0) {
+      params.push_back(p);
+      names.push_back(name);
+    }
+  // What is not finite after a backward: "" when all is, else the loss or the first parameter
+  // whose gradient holds a NaN or an infinity.
+  auto non_finite = [&](double loss) -> std::string {
+    if (!std::isfinite(loss)) return "the loss is " + std::to_string(loss);
+    for (std::size_t i = 0; i < params.size(); ++i) {
+      const Tensor<T> g = params[i].grad();
+      if (!g.defined()) continue;
+      for (index_t j = 0; j < g.numel(); ++j)
+        if (!std::isfinite(g.data()[j])) return "the gradient of '" + names[i] + "' is not finite";
+    }
+    return {};
+  };
   optim::AdamW<T> adamw(params, {.lr = opt.lr, .weight_decay = opt.weight_decay});
   nn::train<T>(policy);
 
@@ -323,22 +344,31 @@ BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOp
                     opt.progress);
     const std::vector<index_t> perm = gen.permutation(static_cast<index_t>(train.size()));
     double loss_sum = 0;
+    long taken = 0;  // steps not skipped
     for (long step = 0; step < steps_per_epoch; ++step) {
       for (index_t k = 0; k < bs; ++k) picked[k] = train[perm[step * bs + k]];
       data.fill(picked, batch);
       adamw.zero_grad();
       BCLoss<T> l = policy.loss(policy.forward(batch.input(policy)), batch.actions, opt.loss);
       l.total.backward();
+      const double loss_value = l.total.item();
+      if (const std::string bad = non_finite(loss_value); !bad.empty()) {
+        FEC_CHECK(opt.skip_non_finite, ValueError, "train_bc(): epoch ", epoch, " step ", step + 1, ": ", bad,
+                  " (set skip_non_finite to skip such batches)");
+        ++result.skipped_batches;
+        continue;
+      }
       if (opt.grad_clip_norm > 0) optim::clip_grad_norm_(params, opt.grad_clip_norm);
       adamw.step();
-      loss_sum += l.total.item();
+      loss_sum += loss_value;
+      ++taken;
       char status[64];
-      std::snprintf(status, sizeof status, "loss %.4f", loss_sum / double(step + 1));
+      std::snprintf(status, sizeof status, "loss %.4f", loss_sum / double(taken));
       bar.update(step + 1, status);
     }
     BCEpochLog log;
     log.epoch = epoch;
-    log.train_loss = loss_sum / double(std::max<long>(1, steps_per_epoch));
+    log.train_loss = taken > 0 ? loss_sum / double(taken) : std::numeric_limits<double>::quiet_NaN();
     if (!val.empty()) {
       nn::eval<T>(policy);
       log.val_loss = bc_loss_over(policy, data, val, opt.batch_size, opt.loss);
