@@ -278,4 +278,28 @@ TEST(TD3, CriticWarmupHoldsTheActorButNotTheCriticTargets) {
   EXPECT_TRUE(fec::testing::throws_with<fec::ValueError>([&] { make_agent(5, o); }, {"critic_warmup must be >= 0, got -1"}));
 }
 
+TEST(TD3, ANonFiniteLossThrowsOrIsSkippedAndChangesNothing) {
+  auto o = fec::rl::td3_defaults();
+  fec::Generator gen(3);
+  auto bad = random_batch(16, gen);
+  bad.obs.at({4, 1}) = std::nanf("");  // a NaN observation poisons Q and the critic loss
+  Agent agent = make_agent(5, o);
+  const auto before = values(agent.critic1());
+  EXPECT_TRUE(fec::testing::throws_with<fec::ValueError>([&] { agent.update(bad, gen); },
+                                                         {"TD3::update(): update 1", "the critic loss is nan"}));
+  EXPECT_EQ(agent.step(), 0);
+  EXPECT_EQ(values(agent.critic1()), before);
+  o.skip_non_finite = true;
+  Agent skipping = make_agent(5, o);
+  const auto s = skipping.update(bad, gen);
+  EXPECT_TRUE(s.skipped);
+  EXPECT_EQ(skipping.skipped_updates(), 1);
+  EXPECT_EQ(skipping.step(), 0);
+  EXPECT_EQ(values(skipping.critic1()), before);
+  // A good batch then updates as usual.
+  EXPECT_FALSE(skipping.update(random_batch(16, gen), gen).skipped);
+  EXPECT_EQ(skipping.step(), 1);
+  EXPECT_NE(values(skipping.critic1()), before);
+}
+
 }  // namespace FEC_TEST_UNIT

@@ -14,6 +14,8 @@
 //      -lambda mean Q1 + MSE(actor(s), a), lambda = bc_alpha / mean|Q1| detached); one actor
 //      step; then the soft updates theta' <- tau theta + (1 - tau) theta' of both critics,
 //      then the actor (optim::polyak_update).
+// A non-finite loss or gradient throws naming the update and the parameter, or with
+// skip_non_finite skips that network's step and counts it.
 // Only `terminated` stops bootstrapping: a truncated transition (time limit) is stored with
 // terminated = 0 and bootstraps, as gymnasium's split of `done` intends.
 // The actor loss is built after the critic step, so it runs through the updated critic (the
@@ -95,6 +97,10 @@ struct TD3Options {
   /// schedule. For fine-tuning, where an actor that follows an untrained critic walks away
   /// from a good starting policy.
   std::int64_t critic_warmup = 0;
+  /// A non-finite critic or actor loss or gradient: false (default) throws a ValueError naming
+  /// the update and the parameter; true skips that network's step (and the soft updates after
+  /// an actor's) and counts it (skipped_updates()).
+  bool skip_non_finite = false;
   bool td3_bc = false;           ///< TD3+BC actor loss
   double bc_alpha = 2.5;         ///< TD3+BC's alpha
 };
@@ -124,6 +130,7 @@ struct TD3Stats {
   double q2_mean = 0;
   double target_mean = 0;    ///< mean y
   bool actor_updated = false;
+  bool skipped = false;      ///< a network's step was skipped for a non-finite loss or gradient (skip_non_finite)
   double actor_loss = std::numeric_limits<double>::quiet_NaN();  ///< NaN when the actor did not update
   double critic_grad_norm = 0, actor_grad_norm = 0;              ///< before clipping (0 when not measured)
 };
@@ -247,10 +254,16 @@ class TD3 {
     const Var<T> critic_loss = mse_loss(q1, y) + mse_loss(q2, y);
     critic_opt_->zero_grad();
     critic_loss.backward();
-    if (options_.grad_clip_norm > 0)
-      stats.critic_grad_norm = optim::clip_grad_norm_(critic_opt_->parameters(), options_.grad_clip_norm);
-    critic_opt_->step();
     stats.critic_loss = critic_loss.item();
+    if (const std::string bad = non_finite(stats.critic_loss, "critic", *critic_opt_, stats.critic_grad_norm,
+                                           std::pair{&critic1_, "critic1"}, std::pair{&critic2_, "critic2"});
+        !bad.empty()) {
+      critic_opt_->zero_grad();
+      --step_;  // the update did not happen
+      refuse(bad, step_ + 1, stats);
+      return stats;
+    }
+    critic_opt_->step();
     stats.q1_mean = mean(q1.value());
     stats.q2_mean = mean(q2.value());
 
@@ -279,17 +292,26 @@ class TD3 {
         throw;
       }
       for (Var<T> p : critic1_params) p.set_requires_grad(true);
-      if (options_.grad_clip_norm > 0)
-        stats.actor_grad_norm = optim::clip_grad_norm_(actor_opt_->parameters(), options_.grad_clip_norm);
+      const double actor_loss_value = actor_loss.item();
+      if (const std::string bad =
+              non_finite(actor_loss_value, "actor", *actor_opt_, stats.actor_grad_norm, std::pair{&actor_, "actor"});
+          !bad.empty()) {
+        actor_opt_->zero_grad();
+        refuse(bad + " (the critic step of this update stands)", step_, stats);
+        return stats;
+      }
       actor_opt_->step();
       stats.actor_updated = true;
-      stats.actor_loss = actor_loss.item();
+      stats.actor_loss = actor_loss_value;
       optim::polyak_update<T>(critic1_target_, critic1_, options_.tau);
       optim::polyak_update<T>(critic2_target_, critic2_, options_.tau);
       optim::polyak_update<T>(actor_target_, actor_, options_.tau);
     }
     return stats;
   }
+
+  /// Updates whose critic or actor step was skipped for a non-finite loss or gradient.
+  std::int64_t skipped_updates() const { return skipped_; }
 
   /// The agent's parts for io::save_checkpoint: modules actor, critic1, critic2, actor_target,
   /// critic1_target, critic2_target; optimizers actor and critic; step = updates done. Add
@@ -367,6 +389,45 @@ class TD3 {
   Critic critic1_target_, critic2_target_;
   std::unique_ptr<optim::Optimizer<T>> actor_opt_, critic_opt_;
   std::int64_t step_ = 0;
+  std::int64_t skipped_ = 0;
+
+  // The first parameter of `m` whose gradient holds a NaN or an infinity, as "label 'name'".
+  template <class M>
+  static std::string non_finite_grad(const M& m, const char* label) {
+    for (const auto& [name, p] : nn::named_parameters<T>(m)) {
+      const Tensor<T> g = p.grad();
+      if (!g.defined()) continue;
+      for (index_t i = 0; i < g.numel(); ++i)
+        if (!std::isfinite(g.data()[i])) return std::string(label) + " '" + name + "'";
+    }
+    return {};
+  }
+
+  // After a backward: "" when the loss and the gradients are finite (clipping them when
+  // grad_clip_norm > 0, whose norm check is then the gradient check), else what is not.
+  template <class... M>
+  std::string non_finite(double loss, const char* net, optim::Optimizer<T>& opt, double& grad_norm,
+                         std::pair<M*, const char*>... modules) const {
+    if (!std::isfinite(loss)) return std::string("the ") + net + " loss is " + std::to_string(loss);
+    if (options_.grad_clip_norm > 0) {
+      try {
+        grad_norm = optim::clip_grad_norm_(opt.parameters(), options_.grad_clip_norm, 2.0, true);
+        return {};
+      } catch (const ValueError&) {
+        // the gradients are unchanged: find the parameter below
+      }
+    }
+    std::string which;
+    ((which = which.empty() ? non_finite_grad(*modules.first, modules.second) : which), ...);
+    return which.empty() ? std::string() : "the gradient of " + which + " is not finite";
+  }
+
+  void refuse(const std::string& what, std::int64_t update, TD3Stats& stats) {
+    FEC_CHECK(options_.skip_non_finite, ValueError, "TD3::update(): update ", update, ": ", what,
+              " (set skip_non_finite to skip such updates)");
+    ++skipped_;
+    stats.skipped = true;
+  }
 };
 
 }  // namespace fec::rl
