@@ -16,7 +16,6 @@
 #include <chrono>
 #include <cstdio>
 #include <fstream>
-#include <sstream>
 
 #include "fec/io/tensor_file.hpp"
 #include "kitchen/bc.hpp"
@@ -28,10 +27,7 @@ using fec::conditioning::FutureCondition;
 
 std::vector<fec::kitchen::TaskId> parse_tasks(const std::string& list) {
   std::vector<fec::kitchen::TaskId> out;
-  std::stringstream ss(list);
-  std::string name;
-  while (std::getline(ss, name, ','))
-    if (!name.empty()) out.push_back(fec::kitchen::task_from_name(name));
+  for (const std::string& name : fec::kitchen::split_list(list)) out.push_back(fec::kitchen::task_from_name(name));
   FEC_CHECK(!out.empty(), fec::ValueError, "kitchen_bc: --tasks names no task");
   return out;
 }

@@ -15,25 +15,11 @@
 //                [--critic-warmup 0] [--hidden 512,512,256] [--seed 0] [--out kitchen_bcrl.safetensors]
 #include <CLI/CLI.hpp>
 #include <cstdio>
-#include <sstream>
 
 #include "fec/io/tensor_file.hpp"
 #include "kitchen/bcrl.hpp"
 
-namespace {
-
 using fec::index_t;
-
-std::vector<std::string> split(const std::string& list) {
-  std::vector<std::string> out;
-  std::stringstream ss(list);
-  std::string item;
-  while (std::getline(ss, item, ','))
-    if (!item.empty()) out.push_back(item);
-  return out;
-}
-
-}  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"fec kitchen BC+RL: TD3 residual fine-tuning of a frozen BC policy"};
@@ -70,7 +56,7 @@ int main(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
   try {
     namespace kitchen = fec::kitchen;
-    const auto names = split(tasks_arg);
+    const auto names = fec::kitchen::split_list(tasks_arg);
     index_t task_id = -1;
     for (std::size_t i = 0; i < names.size(); ++i)
       if (names[i] == task_arg) task_id = static_cast<index_t>(i);
@@ -82,7 +68,7 @@ int main(int argc, char** argv) {
     fec::nn::set_requires_grad<float>(bc, false);
 
     std::vector<index_t> hidden;
-    for (const auto& h : split(hidden_arg)) hidden.push_back(std::stol(h));
+    for (const auto& h : fec::kitchen::split_list(hidden_arg)) hidden.push_back(std::stol(h));
     fec::Generator gen(seed);
     fec::policy::ResidualActorOptions ao;
     ao.feature_dim = bc.feature_dim();

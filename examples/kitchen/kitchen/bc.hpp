@@ -18,6 +18,7 @@
 // first success, an invalid step or the 200-step timeout (KitchenEnv).
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -245,6 +246,18 @@ BCEpisodeResult run_bc_episode(Policy& policy, TaskId task, index_t task_id, std
     }
     controller.observe(r.observation);
   }
+}
+
+/// The non-empty items of a comma-separated list ("a,b,,c" -> a, b, c): the programs' flags.
+inline std::vector<std::string> split_list(const std::string& list) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  while (start <= list.size()) {
+    const std::size_t end = std::min(list.find(',', start), list.size());
+    if (end > start) out.push_back(list.substr(start, end - start));
+    start = end + 1;
+  }
+  return out;
 }
 
 /// Training seeds of kitchen_bc's demonstrations (task index t of its list, demonstration i)
