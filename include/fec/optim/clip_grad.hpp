@@ -104,6 +104,19 @@ T clip_grad_norm_(const std::vector<Var<T>>& params, double max_norm, double nor
   return static_cast<T>(total);
 }
 
+/// Index of the first parameter whose gradient holds a NaN or an infinity, or -1 when every
+/// defined gradient is finite (the training loops' non-finite guard).
+template <std::floating_point T>
+index_t first_non_finite_grad(const std::vector<Var<T>>& params) {
+  for (std::size_t i = 0; i < params.size(); ++i) {
+    const Tensor<T> g = params[i].grad();
+    if (!g.defined()) continue;
+    for (index_t j = 0; j < g.numel(); ++j)
+      if (!std::isfinite(g.data()[j])) return static_cast<index_t>(i);
+  }
+  return -1;
+}
+
 /// Clamps every gradient element of `params` to [-clip_value, clip_value].
 template <std::floating_point T>
 void clip_grad_value_(const std::vector<Var<T>>& params, double clip_value) {

@@ -322,13 +322,8 @@ BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOp
   // whose gradient holds a NaN or an infinity.
   auto non_finite = [&](double loss) -> std::string {
     if (!std::isfinite(loss)) return "the loss is " + std::to_string(loss);
-    for (std::size_t i = 0; i < params.size(); ++i) {
-      const Tensor<T> g = params[i].grad();
-      if (!g.defined()) continue;
-      for (index_t j = 0; j < g.numel(); ++j)
-        if (!std::isfinite(g.data()[j])) return "the gradient of '" + names[i] + "' is not finite";
-    }
-    return {};
+    const index_t i = optim::first_non_finite_grad(params);
+    return i < 0 ? std::string() : "the gradient of '" + names[static_cast<std::size_t>(i)] + "' is not finite";
   };
   optim::AdamW<T> adamw(params, {.lr = opt.lr, .weight_decay = opt.weight_decay});
   nn::train<T>(policy);

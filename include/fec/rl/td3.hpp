@@ -394,13 +394,11 @@ class TD3 {
   // The first parameter of `m` whose gradient holds a NaN or an infinity, as "label 'name'".
   template <class M>
   static std::string non_finite_grad(const M& m, const char* label) {
-    for (const auto& [name, p] : nn::named_parameters<T>(m)) {
-      const Tensor<T> g = p.grad();
-      if (!g.defined()) continue;
-      for (index_t i = 0; i < g.numel(); ++i)
-        if (!std::isfinite(g.data()[i])) return std::string(label) + " '" + name + "'";
-    }
-    return {};
+    const auto named = nn::named_parameters<T>(m);
+    std::vector<Var<T>> params;
+    for (const auto& np : named) params.push_back(np.second);
+    const index_t i = optim::first_non_finite_grad(params);
+    return i < 0 ? std::string() : std::string(label) + " '" + named[static_cast<std::size_t>(i)].first + "'";
   }
 
   // After a backward: "" when the loss and the gradients are finite (clipping them when
