@@ -223,6 +223,9 @@ TEST(BCDataset, HistoryFutureAndChunkIndexing) {
   const std::vector<fec::policy::BCSample> s{{0, 0}, {0, 4}};
   data.fill(s, batch);
   const auto& emb = data.segment(0).embeddings;
+  // The action before the step: the rest action (zeros) at step 0, a_3 at step 4.
+  for (index_t j = 0; j < 3; ++j) EXPECT_EQ(batch.previous.at({0, j}), 0.0f);
+  for (index_t j = 0; j < 3; ++j) EXPECT_EQ(batch.previous.at({1, j}), demo.actions.at({3, j}));
   // history K = 2: step 0 repeats frame 0; step 4 takes frames 3, 4.
   EXPECT_EQ(batch.frames.at({0, 0, 0, 2}), emb.at({0, 0, 2}));
   EXPECT_EQ(batch.frames.at({0, 1, 0, 2}), emb.at({0, 0, 2}));

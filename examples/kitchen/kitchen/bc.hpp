@@ -119,21 +119,23 @@ struct BCDecision {
   Tensor<float> action;    ///< [1, 7]: the chunk's first action
 };
 
-/// Drives a policy::BCPolicy (1 camera, the kitchen's proprioception, 7-D actions) through a
-/// kitchen episode: keeps its K-step history, encodes each new frame once, reads the future
-/// for the condition (see the file comment) and runs the policy without gradients.
+/// What a future-conditioned controller (policy::BCPolicy or policy::SfpPolicy: 1 camera, the
+/// kitchen's proprioception, 7-D actions) is given in a kitchen episode: keeps its K-step
+/// history, encodes each new frame once and reads the future clip for the condition (see the
+/// file comment). `owner` names the controller in messages.
 template <class Policy>
-class BCController {
+class KitchenObserver {
  public:
-  BCController(Policy& policy, index_t task_id) : policy_(&policy), task_ids_{task_id} {
+  KitchenObserver(Policy& policy, index_t task_id, const char* owner) : policy_(&policy), owner_(owner), task_ids_{task_id} {
     const auto& po = policy.options();
-    FEC_CHECK(po.cameras == 1 && po.proprio_dim == kProprioDim && policy.action_dim() == kActionDim, ShapeError,
-              "BCController(): the kitchen gives 1 camera, ", kProprioDim, " proprioception values and takes ",
-              kActionDim, "-D actions; the policy has ", po.cameras, " cameras, ", po.proprio_dim, " and ",
-              policy.action_dim());
-    FEC_CHECK(task_id >= 0 && task_id < po.num_tasks, ValueError, "BCController(): task id ", task_id,
+    FEC_CHECK(po.cameras == 1 && po.proprio_dim == kProprioDim && policy.action_dim() == kActionDim, ShapeError, owner,
+              "(): the kitchen gives 1 camera, ", kProprioDim, " proprioception values and takes ", kActionDim,
+              "-D actions; the policy has ", po.cameras, " cameras, ", po.proprio_dim, " and ", policy.action_dim());
+    FEC_CHECK(task_id >= 0 && task_id < po.num_tasks, ValueError, owner, "(): task id ", task_id,
               " is outside the policy's 0..", po.num_tasks - 1);
   }
+
+  Policy& policy() { return *policy_; }
 
   /// Starts an episode at its first observation. `future_source` is the demonstration the
   /// future is read from (not used for no_future); its frames must have the observation's size.
@@ -142,7 +144,7 @@ class BCController {
     const auto& po = policy_->options();
     condition_ = condition;
     const bool reads_source = po.use_future && condition != FutureCondition::no_future;
-    FEC_CHECK(!reads_source || future_source != nullptr, ValueError, "BCController::begin(): ",
+    FEC_CHECK(!reads_source || future_source != nullptr, ValueError, owner_, "::begin(): ",
               conditioning::to_string(condition), " needs a demonstration to read the future from");
     NoGradGuard no_grad;
     const index_t k = po.history, d_e = policy_->embedding_dim(), h = first.rgb.height, w = first.rgb.width;
@@ -153,7 +155,7 @@ class BCController {
     future_steps_ = 0;
     if (reads_source) {
       FEC_CHECK(!future_source->frames.empty() && future_source->frames[0].width == w && future_source->frames[0].height == h,
-                ShapeError, "BCController::begin(): the future's frames are ",
+                ShapeError, owner_, "::begin(): the future's frames are ",
                 future_source->frames.empty() ? 0 : future_source->frames[0].width, "x",
                 future_source->frames.empty() ? 0 : future_source->frames[0].height, ", the camera's ", w, "x", h);
       const index_t n = static_cast<index_t>(future_source->frames.size());
@@ -166,8 +168,8 @@ class BCController {
   /// Adds the observation after a step to the history.
   void observe(const KitchenObservation& o) { push(o, false); }
 
-  /// The policy's decision at control step `step` of the episode.
-  const BCDecision& decide(int step) {
+  /// The policy's input at control step `step` of the episode (computed without gradients).
+  policy::BCInput<float> input(int step) {
     using conditioning::FutureCondition;
     NoGradGuard no_grad;
     const auto& po = policy_->options();
@@ -183,14 +185,8 @@ class BCController {
       }
       g = policy_->future(Var<float>(clip_));
     }
-    const auto out = policy_->forward({Var<float>(hist_), Var<float>(prop_), g, task_ids_});
-    decision_.features = out.features.value();
-    decision_.g = g.defined() ? g.value() : Tensor<float>();
-    decision_.action = policy_->act(out);
-    return decision_;
+    return {Var<float>(hist_), Var<float>(prop_), g, task_ids_};
   }
-
-  const BCDecision& last_decision() const { return decision_; }
 
  private:
   void push(const KitchenObservation& o, bool first) {
@@ -215,10 +211,43 @@ class BCController {
   }
 
   Policy* policy_;
+  const char* owner_;
   std::vector<index_t> task_ids_;
   conditioning::FutureCondition condition_ = conditioning::FutureCondition::gt_future;
   Tensor<float> frame_, current_, hist_, prop_, clip_, future_emb_;
   index_t future_steps_ = 0;
+};
+
+/// Drives a policy::BCPolicy through a kitchen episode (KitchenObserver) and runs it without
+/// gradients: the executed action is the first of its chunk.
+template <class Policy>
+class BCController {
+ public:
+  BCController(Policy& policy, index_t task_id) : observer_(policy, task_id, "BCController") {}
+
+  /// Starts an episode (KitchenObserver::begin).
+  void begin(const KitchenObservation& first, conditioning::FutureCondition condition, const Episode* future_source) {
+    observer_.begin(first, condition, future_source);
+  }
+  /// Adds the observation after a step to the history.
+  void observe(const KitchenObservation& o) { observer_.observe(o); }
+
+  /// The policy's decision at control step `step` of the episode.
+  const BCDecision& decide(int step) {
+    NoGradGuard no_grad;
+    const policy::BCInput<float> in = observer_.input(step);
+    Policy& policy = observer_.policy();
+    const auto out = policy.forward(in);
+    decision_.features = out.features.value();
+    decision_.g = in.g.defined() ? in.g.value() : Tensor<float>();
+    decision_.action = policy.act(out);
+    return decision_;
+  }
+
+  const BCDecision& last_decision() const { return decision_; }
+
+ private:
+  KitchenObserver<Policy> observer_;
   BCDecision decision_;
 };
 
@@ -284,33 +313,45 @@ int record_bc_demos(Policy& policy, policy::BCDataset<float>& data, const std::v
   return failed;
 }
 
-/// Successes of `policy` on `episodes` held-out seeds (bc_eval_seed) per task (rows, in the
-/// order of `tasks`, task id = index) and condition (columns). WrongFuture reads the next
-/// task's demonstration from the same seed.
-template <class Policy>
-std::vector<std::vector<int>> evaluate_bc(Policy& policy, const std::vector<TaskId>& tasks, int episodes,
-                                         const std::vector<conditioning::FutureCondition>& conditions,
-                                         bool progress = true, const BCEvalOptions& opt = {}) {
+/// Successes on `episodes` held-out seeds (bc_eval_seed) per task (rows, in the order of
+/// `tasks`, task id = index) and condition (columns) of the episodes `run(task, task_id, seed,
+/// condition, future_source)` plays (a BCEpisodeResult). WrongFuture reads the next task's
+/// demonstration from the same seed.
+template <class RunEpisode>
+std::vector<std::vector<int>> evaluate_episodes(const std::vector<TaskId>& tasks, int episodes,
+                                                const std::vector<conditioning::FutureCondition>& conditions,
+                                                bool progress, const RecordOptions& record, RunEpisode&& run) {
   using conditioning::FutureCondition;
   std::vector<std::vector<int>> wins(tasks.size(), std::vector<int>(conditions.size(), 0));
   for (std::size_t t = 0; t < tasks.size(); ++t) {
     ProgressBar bar("evaluating " + std::string(task_name(tasks[t])), episodes, stderr, progress);
     for (int i = 0; i < episodes; ++i) {
       const std::uint64_t s = bc_eval_seed(static_cast<index_t>(t), i);
-      const Episode gt = record_episode(tasks[t], s, opt.record);
+      const Episode gt = record_episode(tasks[t], s, record);
       Episode wrong;
       for (FutureCondition c : conditions)
         if (c == FutureCondition::wrong_future && wrong.frames.empty())
-          wrong = record_episode(tasks[(t + 1) % tasks.size()], s, opt.record);
+          wrong = record_episode(tasks[(t + 1) % tasks.size()], s, record);
       for (std::size_t c = 0; c < conditions.size(); ++c) {
         const Episode* src = conditions[c] == FutureCondition::wrong_future ? &wrong : &gt;
-        wins[t][c] += run_bc_episode(policy, tasks[t], static_cast<index_t>(t), s, conditions[c], src, opt).success;
+        const BCEpisodeResult r = run(tasks[t], static_cast<index_t>(t), s, conditions[c], src);
+        wins[t][c] += r.success;
       }
       bar.update(i + 1);
     }
     bar.finish();
   }
   return wins;
+}
+
+/// Successes of the BC `policy` (run_bc_episode) as evaluate_episodes() counts them.
+template <class Policy>
+std::vector<std::vector<int>> evaluate_bc(Policy& policy, const std::vector<TaskId>& tasks, int episodes,
+                                         const std::vector<conditioning::FutureCondition>& conditions,
+                                         bool progress = true, const BCEvalOptions& opt = {}) {
+  return evaluate_episodes(tasks, episodes, conditions, progress, opt.record,
+                           [&](TaskId task, index_t id, std::uint64_t seed, conditioning::FutureCondition c,
+                               const Episode* src) { return run_bc_episode(policy, task, id, seed, c, src, opt); });
 }
 
 }  // namespace fec::kitchen

@@ -8,7 +8,8 @@
 //   [h_obs, g, c] --(Linear, LayerNorm, ReLU) x hidden--> features [N, F]
 //   features --> arm chunk [N, H, 6] (z-scored)  and  gripper logits [N, H]
 //
-// One encoder E serves the observation frames and the future clip, as in the paper. The
+// The first three rows are policy/observation_encoder.hpp, shared with the streaming flow
+// policy. One encoder E serves the observation frames and the future clip, as in the paper. The
 // policy takes embeddings, not pixels, so a frozen encoder's embeddings can be computed once
 // per dataset (policy/bc_trainer.hpp) and a live frame is encoded once, not once per history
 // slot. The arm's z-score statistics are buffers of the model ("action_mean", "action_std"),
@@ -23,9 +24,7 @@
 #include <string>
 #include <vector>
 
-#include "fec/conditioning/future_conditioner.hpp"
 #include "fec/encoders/frame_encoder.hpp"
-#include "fec/nn/embedding.hpp"
 #include "fec/nn/linear.hpp"
 #include "fec/nn/norm.hpp"
 #include "fec/ops/arithmetic.hpp"
@@ -33,6 +32,8 @@
 #include "fec/ops/pointwise.hpp"
 #include "fec/ops/reduce.hpp"
 #include "fec/ops/shape.hpp"
+#include "fec/policy/action_scaler.hpp"
+#include "fec/policy/observation_encoder.hpp"
 
 namespace fec::policy {
 
@@ -48,15 +49,6 @@ struct BCPolicyOptions {
   std::vector<index_t> hidden{512, 512};  ///< trunk widths; the last one is the feature size F
   index_t chunk = 8;        ///< H: actions predicted per step (the first is executed)
   index_t arm_dim = 6;      ///< z-scored arm values per action; one gripper value follows
-};
-
-/// What the policy sees at one step: embeddings, not pixels.
-template <std::floating_point T = float>
-struct BCInput {
-  Var<T> frames;              ///< [N, K, cameras, d_e] frame embeddings, oldest first
-  Var<T> proprio;             ///< [N, K, proprio_dim]; undefined when proprio_dim = 0
-  Var<T> g;                   ///< [N, d_g]; undefined for a NoFuture model
-  std::vector<index_t> tasks; ///< N task ids
 };
 
 template <std::floating_point T = float>
@@ -89,23 +81,12 @@ class BCPolicy : public nn::Module {
 
   BCPolicy(Encoder encoder, const Options& opt, Generator& gen) : options_(opt), encoder_(std::move(encoder)) {
     constexpr const char* call = "BCPolicy()";
-    FEC_CHECK(opt.history >= 1 && opt.cameras >= 1, ValueError, call, ": history and cameras must be >= 1, got ",
-              opt.history, " and ", opt.cameras);
-    FEC_CHECK(opt.proprio_dim >= 0, ValueError, call, ": proprio_dim must be >= 0, got ", opt.proprio_dim);
-    FEC_CHECK(opt.num_tasks >= 1 && opt.task_dim >= 1, ValueError, call, ": num_tasks and task_dim must be >= 1, got ",
-              opt.num_tasks, " and ", opt.task_dim);
-    FEC_CHECK(opt.obs_dim >= 1 && !opt.hidden.empty(), ValueError, call,
-              ": obs_dim must be >= 1 and hidden must name at least one layer, got obs_dim ", opt.obs_dim, " and ",
-              opt.hidden.size(), " hidden layers");
+    FEC_CHECK(!opt.hidden.empty(), ValueError, call, ": hidden must name at least one layer, got 0 hidden layers");
     for (index_t w : opt.hidden) FEC_CHECK(w >= 1, ValueError, call, ": hidden widths must be >= 1, got ", w);
     FEC_CHECK(opt.chunk >= 1 && opt.arm_dim >= 1, ValueError, call, ": chunk and arm_dim must be >= 1, got ",
               opt.chunk, " and ", opt.arm_dim);
-    const index_t d_e = encoder_.embedding_dim();
-    if (opt.use_future) future_ = conditioning::FutureHead<T>(d_e, opt.future, gen);
-    obs_in_ = nn::Linear<T>({.in = opt.history * (opt.cameras * d_e + opt.proprio_dim), .out = opt.obs_dim}, gen);
-    obs_norm_ = nn::LayerNorm<T>(opt.obs_dim);
-    task_ = nn::Embedding<T>({.num_embeddings = opt.num_tasks, .dim = opt.task_dim}, gen);
-    index_t in = opt.obs_dim + cond_dim() + opt.task_dim;
+    obs_ = ObservationEncoder<T>(encoder_.embedding_dim(), ObservationEncoderOptions::of(opt), gen, "BCPolicy");
+    index_t in = obs_.context_dim();
     for (index_t w : opt.hidden) {
       trunk_.emplace_back(nn::LinearOptions{.in = in, .out = w}, gen);
       trunk_norms_.emplace_back(w);
@@ -113,8 +94,7 @@ class BCPolicy : public nn::Module {
     }
     arm_head_ = nn::Linear<T>({.in = in, .out = opt.chunk * opt.arm_dim}, gen);
     gripper_head_ = nn::Linear<T>({.in = in, .out = opt.chunk}, gen);
-    action_mean_ = nn::Buffer<T>(Tensor<T>::zeros({opt.arm_dim}));
-    action_std_ = nn::Buffer<T>(Tensor<T>::ones({opt.arm_dim}));
+    scaler_ = ActionScaler<T>(opt.arm_dim, "BCPolicy");
   }
 
   const Options& options() const { return options_; }
@@ -122,7 +102,7 @@ class BCPolicy : public nn::Module {
   const Encoder& encoder() const { return encoder_; }
   index_t embedding_dim() const { return encoder_.embedding_dim(); }
   /// d_g (0 for a NoFuture model).
-  index_t cond_dim() const { return options_.use_future ? options_.future.cond_dim : 0; }
+  index_t cond_dim() const { return obs_.cond_dim(); }
   /// F, the size of features().
   index_t feature_dim() const { return options_.hidden.back(); }
   /// arm_dim + 1: the size of one executed action.
@@ -132,47 +112,23 @@ class BCPolicy : public nn::Module {
   Var<T> embed(const Var<T>& frames) { return encoder_.forward(frames); }
 
   /// g from future-frame embeddings [N, T, d_e] (or a source sequence and a transform).
-  Var<T> future(const Var<T>& embeddings) const {
-    FEC_CHECK(options_.use_future, Error, "BCPolicy::future(): this is a NoFuture model (use_future = false)");
-    return future_(embeddings);
-  }
+  Var<T> future(const Var<T>& embeddings) const { return obs_.future(embeddings); }
   Var<T> future(const Var<T>& source, const conditioning::FutureTransform& transform) const {
-    FEC_CHECK(options_.use_future, Error, "BCPolicy::future(): this is a NoFuture model (use_future = false)");
-    return future_.forward(source, transform);
+    return obs_.future(source, transform);
   }
 
   BCOutput<T> forward(const BCInput<T>& in) const {
-    const index_t n = check_input(in);
-    const index_t k = options_.history;
-    Var<T> obs = reshape(in.frames, {n, k, options_.cameras * embedding_dim()});
-    if (options_.proprio_dim > 0) obs = concat<T>({obs, in.proprio}, 2);
-    Var<T> h = relu(obs_norm_(obs_in_(flatten(obs, 1, 2))));
-    std::vector<Var<T>> parts{h};
-    if (options_.use_future) parts.push_back(in.g);
-    parts.push_back(task_.forward(in.tasks));
-    h = concat<T>(std::span<const Var<T>>(parts), 1);
+    const index_t n = in.frames.defined() ? in.frames.size(0) : 0;
+    Var<T> h = obs_.forward(in);
     for (std::size_t i = 0; i < trunk_.size(); ++i) h = relu(trunk_norms_[i](trunk_[i](h)));
     return {h, reshape(arm_head_(h), {n, options_.chunk, options_.arm_dim}), gripper_head_(h)};
   }
   BCOutput<T> operator()(const BCInput<T>& in) const { return forward(in); }
 
   /// Sets the arm's z-score statistics (std values below 1e-6 become 1e-6).
-  void set_action_statistics(std::span<const T> mean, std::span<const T> std) {
-    FEC_CHECK(static_cast<index_t>(mean.size()) == options_.arm_dim && static_cast<index_t>(std.size()) == options_.arm_dim,
-              ShapeError, "BCPolicy::set_action_statistics(): expected ", options_.arm_dim, " means and stds, got ",
-              mean.size(), " and ", std.size());
-    for (std::size_t i = 0; i < mean.size(); ++i)
-      FEC_CHECK(std::isfinite(mean[i]) && std::isfinite(std[i]) && std[i] >= 0, ValueError,
-                "BCPolicy::set_action_statistics(): value ", i, " has mean ", mean[i], " and std ", std[i]);
-    T* m = action_mean_.mutable_value().data();
-    T* s = action_std_.mutable_value().data();
-    for (std::size_t i = 0; i < mean.size(); ++i) {
-      m[i] = mean[i];
-      s[i] = std::max(std[i], T(1e-6));
-    }
-  }
-  const Tensor<T>& action_mean() const { return action_mean_.value(); }
-  const Tensor<T>& action_std() const { return action_std_.value(); }
+  void set_action_statistics(std::span<const T> mean, std::span<const T> std) { scaler_.set(mean, std); }
+  const Tensor<T>& action_mean() const { return scaler_.mean(); }
+  const Tensor<T>& action_std() const { return scaler_.std(); }
 
   /// Raw actions [N, H, arm_dim + 1] -> z-scored arm [N, H, arm_dim] and gripper targets
   /// [N, H] in {0, 1} (1 where the command is >= 0: open).
@@ -182,13 +138,7 @@ class BCPolicy : public nn::Module {
               to_string(actions.shape()));
     const index_t n = actions.size(0), h = options_.chunk, a = options_.arm_dim;
     Tensor<T> arm = Tensor<T>::empty({n, h, a}), grip = Tensor<T>::empty({n, h});
-    const T* src = actions.data();
-    const T* m = action_mean_.value().data();
-    const T* s = action_std_.value().data();
-    for (index_t r = 0; r < n * h; ++r) {
-      for (index_t j = 0; j < a; ++j) arm.data()[r * a + j] = (src[r * (a + 1) + j] - m[j]) / s[j];
-      grip.data()[r] = src[r * (a + 1) + a] >= 0 ? T(1) : T(0);
-    }
+    scaler_.normalize_into(actions.data(), n * h, arm.data(), grip.data());
     return {std::move(arm), std::move(grip)};
   }
 
@@ -198,7 +148,7 @@ class BCPolicy : public nn::Module {
     const Tensor<T> arm = out.arm.value(), grip = out.gripper.value();
     const index_t n = arm.size(0), h = arm.size(1), a = options_.arm_dim;
     Tensor<T> actions = Tensor<T>::empty({n, h, a + 1});
-    raw_actions_into(arm.data(), grip.data(), n * h, actions.data());
+    scaler_.raw_into(arm.data(), grip.data(), n * h, actions.data());
     return actions;
   }
 
@@ -207,7 +157,7 @@ class BCPolicy : public nn::Module {
     const Tensor<T> arm = out.arm.value(), grip = out.gripper.value();
     const index_t n = arm.size(0), h = options_.chunk, a = options_.arm_dim;
     Tensor<T> actions = Tensor<T>::empty({n, a + 1});
-    for (index_t r = 0; r < n; ++r) raw_actions_into(arm.data() + r * h * a, grip.data() + r * h, 1, actions.data() + r * (a + 1));
+    for (index_t r = 0; r < n; ++r) scaler_.raw_into(arm.data() + r * h * a, grip.data() + r * h, 1, actions.data() + r * (a + 1));
     return actions;
   }
 
@@ -239,72 +189,24 @@ class BCPolicy : public nn::Module {
 
   void visit(nn::Visitor<T>& v) {
     v.module("encoder", encoder_);
-    if (options_.use_future) v.module("future", future_);
-    v.module("obs_in", obs_in_);
-    v.module("obs_norm", obs_norm_);
-    v.module("task", task_);
+    obs_.visit(v);  // future, obs_in, obs_norm, task
     for (std::size_t i = 0; i < trunk_.size(); ++i) {
       v.module("trunk." + std::to_string(i) + ".linear", trunk_[i]);
       v.module("trunk." + std::to_string(i) + ".norm", trunk_norms_[i]);
     }
     v.module("arm_head", arm_head_);
     v.module("gripper_head", gripper_head_);
-    v.buffer("action_mean", action_mean_);
-    v.buffer("action_std", action_std_);
+    scaler_.visit(v);  // action_mean, action_std
   }
 
  private:
-  // rows of (arm [a] z-scored, gripper logit) -> raw actions [a + 1]
-  void raw_actions_into(const T* arm, const T* grip, index_t rows, T* out) const {
-    const index_t a = options_.arm_dim;
-    const T* m = action_mean_.value().data();
-    const T* s = action_std_.value().data();
-    for (index_t r = 0; r < rows; ++r) {
-      for (index_t j = 0; j < a; ++j) out[r * (a + 1) + j] = arm[r * a + j] * s[j] + m[j];
-      out[r * (a + 1) + a] = grip[r] >= 0 ? T(1) : T(-1);
-    }
-  }
-
-  index_t check_input(const BCInput<T>& in) const {
-    constexpr const char* call = "BCPolicy::forward()";
-    FEC_CHECK(in.frames.defined() && in.frames.dim() == 4 && in.frames.size(1) == options_.history &&
-                  in.frames.size(2) == options_.cameras && in.frames.size(3) == embedding_dim(),
-              ShapeError, call, ": expected frame embeddings [N, ", options_.history, ", ", options_.cameras, ", ",
-              embedding_dim(), "], got ", in.frames.defined() ? to_string(in.frames.shape()) : std::string("none"));
-    const index_t n = in.frames.size(0);
-    if (options_.proprio_dim > 0) {
-      FEC_CHECK(in.proprio.defined() && in.proprio.shape() == Shape({n, options_.history, options_.proprio_dim}),
-                ShapeError, call, ": expected proprioception [", n, ", ", options_.history, ", ", options_.proprio_dim,
-                "], got ", in.proprio.defined() ? to_string(in.proprio.shape()) : std::string("none"));
-    } else {
-      FEC_CHECK(!in.proprio.defined(), ShapeError, call, ": this policy takes no proprioception (proprio_dim = 0), got ",
-                to_string(in.proprio.shape()));
-    }
-    if (options_.use_future) {
-      FEC_CHECK(in.g.defined() && in.g.shape() == Shape({n, cond_dim()}), ShapeError, call, ": expected g [", n, ", ",
-                cond_dim(), "], got ", in.g.defined() ? to_string(in.g.shape()) : std::string("none"));
-    } else {
-      FEC_CHECK(!in.g.defined(), ShapeError, call, ": this is a NoFuture model (use_future = false), got g ",
-                to_string(in.g.shape()));
-    }
-    FEC_CHECK(static_cast<index_t>(in.tasks.size()) == n, ShapeError, call, ": expected ", n, " task ids, got ",
-              in.tasks.size());
-    for (index_t t : in.tasks)
-      FEC_CHECK(t >= 0 && t < options_.num_tasks, ValueError, call, ": task id ", t, " is outside 0..",
-                options_.num_tasks - 1);
-    return n;
-  }
-
   Options options_;
   Encoder encoder_;
-  conditioning::FutureHead<T> future_;
-  nn::Linear<T> obs_in_;
-  nn::LayerNorm<T> obs_norm_;
-  nn::Embedding<T> task_;
+  ObservationEncoder<T> obs_;
   std::vector<nn::Linear<T>> trunk_;
   std::vector<nn::LayerNorm<T>> trunk_norms_;
   nn::Linear<T> arm_head_, gripper_head_;
-  nn::Buffer<T> action_mean_, action_std_;
+  ActionScaler<T> scaler_;
 };
 
 }  // namespace fec::policy

@@ -28,6 +28,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -35,6 +36,7 @@
 #include "fec/io/tensor_file.hpp"
 #include "fec/optim/adam.hpp"
 #include "fec/optim/clip_grad.hpp"
+#include "fec/optim/ema.hpp"
 #include "fec/policy/bc.hpp"
 
 namespace fec::policy {
@@ -54,7 +56,8 @@ struct BCBatch {
   Tensor<T> frames;    ///< [B, K, cameras, d_e]
   Tensor<T> proprio;   ///< [B, K, p] (undefined when p = 0)
   Tensor<T> future;    ///< [B, T, d_e] (undefined for a NoFuture policy)
-  Tensor<T> actions;   ///< [B, H, arm_dim + 1]
+  Tensor<T> actions;   ///< [B, H, arm_dim + 1]: a_t .. a_{t+H-1}
+  Tensor<T> previous;  ///< [B, arm_dim + 1]: a_{t-1}, the rest action (zeros) at t = 0 (SFP's chunk start)
   std::vector<index_t> tasks;
 
   /// The policy's input: g = policy.future(future embeddings) when the policy uses one.
@@ -165,6 +168,7 @@ class BCDataset {
     if (proprio_dim_ > 0) b.proprio = Tensor<T>::empty({batch, history_, proprio_dim_});
     if (future_frames_ > 0) b.future = Tensor<T>::empty({batch, future_frames_, embedding_dim_});
     b.actions = Tensor<T>::empty({batch, chunk_, action_dim_});
+    b.previous = Tensor<T>::empty({batch, action_dim_});
     b.tasks.assign(static_cast<std::size_t>(batch), 0);
     return b;
   }
@@ -195,6 +199,9 @@ class BCDataset {
         const index_t src = std::min(t + h, l - 1);
         std::copy_n(s.actions.data() + src * action_dim_, action_dim_, out.actions.data() + (k * chunk_ + h) * action_dim_);
       }
+      T* prev = out.previous.data() + k * action_dim_;
+      if (t == 0) std::fill_n(prev, action_dim_, T(0));
+      else std::copy_n(s.actions.data() + (t - 1) * action_dim_, action_dim_, prev);
       out.tasks[k] = s.task;
     }
   }
@@ -239,8 +246,9 @@ struct BCTrainResult {
 };
 
 namespace detail {
-inline void check_bc_train_options(const BCTrainOptions& o) {
-  constexpr const char* call = "train_bc()";
+/// The fields BCTrainOptions and SfpTrainOptions share, checked for `call`.
+template <class Options>
+void check_policy_train_options(const Options& o, const char* call) {
   FEC_CHECK(o.batch_size >= 1, ValueError, call, ": batch_size must be >= 1, got ", o.batch_size);
   FEC_CHECK(o.epochs >= 1, ValueError, call, ": epochs must be >= 1, got ", o.epochs);
   FEC_CHECK(o.lr > 0 && std::isfinite(o.lr), ValueError, call, ": lr must be > 0, got ", o.lr);
@@ -267,12 +275,20 @@ double bc_loss_over(Policy& policy, const BCDataset<T>& data, const std::vector<
   return samples.empty() ? std::numeric_limits<double>::quiet_NaN() : total / double(samples.size());
 }
 
-/// Trains `policy` on `data` (see the file comment). The policy ends with the best
-/// validation epoch's weights (the last epoch's without a validation split).
-template <class Policy, std::floating_point T>
-BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOptions& opt = {}) {
-  detail::check_bc_train_options(opt);
-  FEC_CHECK(data.num_segments() >= 1, ValueError, "train_bc(): the dataset is empty");
+namespace detail {
+
+/// The training loop train_bc() and train_sfp() share (see the file comment): the seeded
+/// split, the arm statistics, AdamW over every parameter but the encoder's, clipping, the
+/// non-finite guard, per-epoch validation, early stopping and checkpoints. `step_loss(batch,
+/// gen)` returns the loss to minimise; `val_loss(samples)` the validation figure (lower is
+/// better). With `ema`, an exponential moving average of the weights is kept after every step
+/// and is what validation, checkpoints and the returned policy use.
+template <class Policy, std::floating_point T, class Options, class StepLoss, class ValLoss>
+BCTrainResult fit_policy(Policy& policy, const BCDataset<T>& data, const Options& opt, const char* call,
+                         const char* producer, StepLoss&& step_loss, ValLoss&& val_loss,
+                         const std::optional<optim::EmaOptions>& ema_options) {
+  check_policy_train_options(opt, call);
+  FEC_CHECK(data.num_segments() >= 1, ValueError, call, ": the dataset is empty");
   const auto t_start = std::chrono::steady_clock::now();
   Generator gen(opt.seed);
   BCTrainResult result;
@@ -280,7 +296,7 @@ BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOp
   const index_t n_seg = data.num_segments();
   std::vector<index_t> order = gen.permutation(n_seg);
   index_t n_val = opt.val_fraction > 0 ? std::max<index_t>(1, static_cast<index_t>(std::ceil(opt.val_fraction * n_seg))) : 0;
-  FEC_CHECK(n_val < n_seg, ValueError, "train_bc(): holding out ", n_val, " of ", n_seg,
+  FEC_CHECK(n_val < n_seg, ValueError, call, ": holding out ", n_val, " of ", n_seg,
             " segments leaves none to train on (lower val_fraction or add demonstrations)");
   result.val_segments.assign(order.begin(), order.begin() + n_val);
   result.train_segments.assign(order.begin() + n_val, order.end());
@@ -326,6 +342,8 @@ BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOp
     return i < 0 ? std::string() : "the gradient of '" + names[static_cast<std::size_t>(i)] + "' is not finite";
   };
   optim::AdamW<T> adamw(params, {.lr = opt.lr, .weight_decay = opt.weight_decay});
+  std::optional<optim::ExponentialMovingAverage<T>> ema;
+  if (ema_options) ema.emplace(params, *ema_options);
   nn::train<T>(policy);
 
   const index_t bs = std::min<index_t>(opt.batch_size, static_cast<index_t>(train.size()));
@@ -344,17 +362,18 @@ BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOp
       for (index_t k = 0; k < bs; ++k) picked[k] = train[perm[step * bs + k]];
       data.fill(picked, batch);
       adamw.zero_grad();
-      BCLoss<T> l = policy.loss(policy.forward(batch.input(policy)), batch.actions, opt.loss);
-      l.total.backward();
-      const double loss_value = l.total.item();
+      const Var<T> total = step_loss(batch, gen);
+      total.backward();
+      const double loss_value = total.item();
       if (const std::string bad = non_finite(loss_value); !bad.empty()) {
-        FEC_CHECK(opt.skip_non_finite, ValueError, "train_bc(): epoch ", epoch, " step ", step + 1, ": ", bad,
+        FEC_CHECK(opt.skip_non_finite, ValueError, call, ": epoch ", epoch, " step ", step + 1, ": ", bad,
                   " (set skip_non_finite to skip such batches)");
         ++result.skipped_batches;
         continue;
       }
       if (opt.grad_clip_norm > 0) optim::clip_grad_norm_(params, opt.grad_clip_norm);
       adamw.step();
+      if (ema) ema->update();
       loss_sum += loss_value;
       ++taken;
       char status[64];
@@ -364,9 +383,10 @@ BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOp
     BCEpochLog log;
     log.epoch = epoch;
     log.train_loss = taken > 0 ? loss_sum / double(taken) : std::numeric_limits<double>::quiet_NaN();
+    if (ema) ema->apply_to();  // validate and keep the averaged weights
     if (!val.empty()) {
       nn::eval<T>(policy);
-      log.val_loss = bc_loss_over(policy, data, val, opt.batch_size, opt.loss);
+      log.val_loss = val_loss(val);
       nn::train<T>(policy);
     }
     log.seconds = bar.seconds();
@@ -380,8 +400,10 @@ BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOp
       result.best_val_loss = log.val_loss;
       best = nn::state_dict<T>(policy);
       since_best = 0;
-      if (!opt.checkpoint.empty()) io::save_tensors(opt.checkpoint, best, {{"producer", "fec::policy::train_bc"}});
-    } else if (opt.patience > 0 && ++since_best >= opt.patience) {
+      if (!opt.checkpoint.empty()) io::save_tensors(opt.checkpoint, best, {{"producer", producer}});
+    }
+    if (ema) ema->restore();
+    if (!better && opt.patience > 0 && ++since_best >= opt.patience) {
       result.stopped_early = true;
       break;
     }
@@ -390,6 +412,21 @@ BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOp
   nn::eval<T>(policy);
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   return result;
+}
+
+}  // namespace detail
+
+/// Trains `policy` on `data` (see the file comment). The policy ends with the best
+/// validation epoch's weights (the last epoch's without a validation split).
+template <class Policy, std::floating_point T>
+BCTrainResult train_bc(Policy& policy, const BCDataset<T>& data, const BCTrainOptions& opt = {}) {
+  return detail::fit_policy(
+      policy, data, opt, "train_bc()", "fec::policy::train_bc",
+      [&](const BCBatch<T>& batch, Generator&) {
+        return policy.loss(policy.forward(batch.input(policy)), batch.actions, opt.loss).total;
+      },
+      [&](const std::vector<BCSample>& samples) { return bc_loss_over(policy, data, samples, opt.batch_size, opt.loss); },
+      std::nullopt);
 }
 
 }  // namespace fec::policy
