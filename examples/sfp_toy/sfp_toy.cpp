@@ -14,6 +14,10 @@
 // the distance to each segment, kept as a per-pixel maximum over the polyline so joints are
 // not blended twice), discs and rectangles, alpha-blended.
 #define STB_IMAGE_WRITE_IMPLEMENTATION
+#include "sfp_toy.hpp"
+
+#include <stb/stb_image_write.h>
+
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <array>
@@ -24,10 +28,6 @@
 #include <filesystem>
 #include <string>
 #include <vector>
-
-#include <stb/stb_image_write.h>
-
-#include "sfp_toy.hpp"
 
 namespace {
 
@@ -94,7 +94,8 @@ class Canvas {
 
   void write_png(const std::string& path) const {
     std::vector<std::uint8_t> bytes(rgb_.size());
-    for (std::size_t i = 0; i < rgb_.size(); ++i) bytes[i] = std::uint8_t(std::lround(std::clamp(rgb_[i], 0.0f, 255.0f)));
+    for (std::size_t i = 0; i < rgb_.size(); ++i)
+      bytes[i] = std::uint8_t(std::lround(std::clamp(rgb_[i], 0.0f, 255.0f)));
     FEC_CHECK(stbi_write_png(path.c_str(), w_, h_, 3, bytes.data(), w_ * 3) != 0, fec::IoError,
               "sfp_toy: cannot write '", path, "'");
   }
@@ -153,6 +154,7 @@ int main(int argc, char** argv) {
   app.add_option("--out", out, "output directory (created if missing)");
   CLI11_PARSE(app, argc, argv);
   try {
+    std::filesystem::create_directories(out);  // before training: a bad --out costs no minutes
     const auto t0 = std::chrono::steady_clock::now();
     fec::Generator gen(seed), g2(seed + 1);
     const fec::Tensor<float> demos = toy::demonstrations(o, gen);
@@ -181,16 +183,18 @@ int main(int argc, char** argv) {
     c.polyline(right.px(reg_t), 4.0, kBlack, 1.0f);
     left.ends(c);
     right.ends(c);
-    c.fill_rect(319, 0, 320, 320, kBetween);   // panel divider
+    c.fill_rect(319, 0, 320, 320, kBetween);  // panel divider
     left.bar(c, d);
     right.bar(c, f);
-    std::filesystem::create_directories(out);
     const std::string path = out + "/sfp_toy.png";
     c.write_png(path);
     std::printf("wrote %s\n", path.c_str());
     return 0;
   } catch (const fec::Error& e) {
     std::fprintf(stderr, "sfp_toy: %s\n", e.what());
+    return 1;
+  } catch (const std::filesystem::filesystem_error& e) {
+    std::fprintf(stderr, "sfp_toy: --out: %s\n", e.what());
     return 1;
   }
 }

@@ -32,16 +32,16 @@
 namespace fec::examples::sfp_toy {
 
 struct SfpToyOptions {
-  index_t demos = 2000;            ///< demonstrations (>= 1)
-  index_t chunk = 8;               ///< points per demonstration, start included (>= 5: mid-course is points 3, 4)
-  double right_share = 0.7;        ///< probability of going right, in [0, 1]
-  index_t batch = 256;             ///< chunks per Adam step (>= 1)
-  int flow_steps = 3000;           ///< Adam steps of the flow (>= 0)
-  int regression_steps = 1500;     ///< Adam steps of the regression baseline (>= 0)
-  double lr = 2e-3;                ///< Adam's learning rate, both models (> 0)
+  index_t demos = 2000;         ///< demonstrations (>= 1)
+  index_t chunk = 8;            ///< points per demonstration, start included (>= 5: mid-course is points 3, 4)
+  double right_share = 0.7;     ///< probability of going right, in [0, 1]
+  index_t batch = 256;          ///< chunks per Adam step (>= 1)
+  int flow_steps = 3000;        ///< Adam steps of the flow (>= 0)
+  int regression_steps = 1500;  ///< Adam steps of the regression baseline (>= 0)
+  double lr = 2e-3;             ///< Adam's learning rate, both models (> 0)
   policy::SfpFlowOptions sfp{.sigma0 = 0.05, .k = 2.5};
-  index_t steps_per_point = 4;     ///< Euler steps between two streamed points (>= 1)
-  int rollouts = 500;              ///< streamed rollouts of the flow (>= 1)
+  index_t steps_per_point = 4;  ///< Euler steps between two streamed points (>= 1)
+  int rollouts = 500;           ///< streamed rollouts of the flow (>= 1)
 };
 
 /// The points of one trajectory, (x, y) each; chunk points, the start first.
@@ -156,7 +156,8 @@ inline std::vector<Trajectory> flow_rollouts(const FlowNet& v, const SfpToyOptio
 /// Linear(1, 64) - relu - Linear(64, chunk * 2).
 class ChunkRegressor : public nn::Module {
  public:
-  ChunkRegressor(index_t chunk, Generator& gen) : l1_({.in = 1, .out = 64}, gen), l2_({.in = 64, .out = chunk * 2}, gen) {}
+  ChunkRegressor(index_t chunk, Generator& gen)
+      : l1_({.in = 1, .out = 64}, gen), l2_({.in = 64, .out = chunk * 2}, gen) {}
   /// ones [N, 1] -> chunks [N, chunk * 2].
   Var<float> forward(const Var<float>& ones) const { return l2_(relu(l1_(ones))); }
   void visit(nn::Visitor<float>& v) {
@@ -173,7 +174,8 @@ class ChunkRegressor : public nn::Module {
 inline ChunkRegressor train_regression(const Tensor<float>& demos, const SfpToyOptions& o, Generator& gen) {
   check_options(o, "sfp_toy::train_regression()");
   FEC_CHECK(demos.dim() == 3 && demos.size(1) == o.chunk && demos.size(2) == 2, ShapeError,
-            "sfp_toy::train_regression(): expected demonstrations [N, ", o.chunk, ", 2], got ", to_string(demos.shape()));
+            "sfp_toy::train_regression(): expected demonstrations [N, ", o.chunk, ", 2], got ",
+            to_string(demos.shape()));
   ChunkRegressor m(o.chunk, gen);
   optim::Adam<float> adam(nn::parameters<float>(m), {.lr = o.lr});
   const Var<float> ones(Tensor<float>::ones({o.batch, 1}));
@@ -200,8 +202,7 @@ inline Trajectory regression_trajectory(const ChunkRegressor& m, index_t chunk) 
 
 /// Mid-course x: the mean of points 3 and 4 (demonstrations of 8 points: +-0.487).
 inline double mid_x(const Trajectory& t) {
-  FEC_CHECK(t.size() >= 5, ValueError, "sfp_toy::mid_x(): a trajectory of ", t.size(),
-            " points has no points 3 and 4");
+  FEC_CHECK(t.size() >= 5, ValueError, "sfp_toy::mid_x(): a trajectory of ", t.size(), " points has no points 3 and 4");
   double m = 0;
   m += 0.5 * t[3][0];
   m += 0.5 * t[4][0];

@@ -6,12 +6,13 @@
 // in the two modes within 10 percentage points of the demonstrated split, with fewer than 5% of
 // the rollouts between them (|x| < 0.25 at mid-course). An MSE-regression policy on the same
 // data collapses onto the mean, between the modes. Fixed seeds.
+#include "sfp_toy.hpp"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <numbers>
 
-#include "sfp_toy.hpp"
 #include "support/expect_error.hpp"
 
 namespace FEC_TEST_UNIT {
@@ -27,9 +28,10 @@ TEST(SfpToy, FlowKeepsBothModesRegressionCollapses) {
   ASSERT_EQ(rollouts.size(), 500u);
   ASSERT_EQ(rollouts.front().size(), 8u);
   const toy::Split flow = toy::classify(rollouts);
-  std::printf("SFP rollouts: right %.3f, left %.3f, between %.3f (demonstrated "
-              "0.7 / 0.3)\n",
-              flow.right, flow.left, flow.between);
+  std::printf(
+      "SFP rollouts: right %.3f, left %.3f, between %.3f (demonstrated "
+      "0.7 / 0.3)\n",
+      flow.right, flow.left, flow.between);
   EXPECT_NEAR(flow.right, o.right_share, 0.10);
   EXPECT_NEAR(flow.left, 1 - o.right_share, 0.10);
   EXPECT_LT(flow.between, 0.05);
@@ -60,7 +62,7 @@ TEST(SfpToy, DemonstrationsAreTheTwoModes) {
   }
   const toy::Split s = toy::classify(all);
   EXPECT_EQ(s.between, 0.0);
-  EXPECT_NEAR(s.right, 0.7, 0.03);  // 2,000 Bernoulli(0.7) draws: sd 0.01
+  EXPECT_NEAR(s.right, 0.7, 0.03);           // 2,000 Bernoulli(0.7) draws: sd 0.01
   EXPECT_NEAR(s.right + s.left, 1.0, 1e-9);  // 2,000 sums of 1/2000
 }
 
@@ -68,17 +70,27 @@ TEST(SfpToy, BadOptionsAreRefusedNamingTheCall) {
   fec::Generator gen(0);
   toy::SfpToyOptions o;
   o.chunk = 4;
-  fec::testing::expect_error<fec::ValueError>([&] { (void)toy::demonstrations(o, gen); }, "sfp_toy::demonstrations(): chunk must be >= 5");
+  fec::testing::expect_error<fec::ValueError>([&] { (void)toy::demonstrations(o, gen); },
+                                              "sfp_toy::demonstrations(): chunk must be >= 5");
   o = {};
   o.right_share = 1.5;
-  fec::testing::expect_error<fec::ValueError>([&] { (void)toy::demonstrations(o, gen); }, "right_share must be in [0, 1], got 1.5");
+  fec::testing::expect_error<fec::ValueError>([&] { (void)toy::demonstrations(o, gen); },
+                                              "right_share must be in [0, 1], got 1.5");
+  fec::Generator fresh(0);
+  EXPECT_EQ(gen.uniform01(), fresh.uniform01());  // the refused calls drew nothing
   o = {};
   o.demos = 4;
   const fec::Tensor<float> demos = toy::demonstrations(o, gen);
   o.chunk = 6;
-  fec::testing::expect_error<fec::ShapeError>([&] { (void)toy::train_flow(demos, o, gen); }, "sfp_toy::train_flow(): expected demonstrations [N, 6, 2]");
+  fec::Generator before = gen;
+  fec::testing::expect_error<fec::ShapeError>([&] { (void)toy::train_flow(demos, o, gen); },
+                                              "sfp_toy::train_flow(): expected demonstrations [N, 6, 2]");
+  fec::testing::expect_error<fec::ShapeError>([&] { (void)toy::train_regression(demos, o, gen); },
+                                              "sfp_toy::train_regression(): expected demonstrations [N, 6, 2]");
+  EXPECT_EQ(gen.uniform01(), before.uniform01());  // no weights were drawn before the refusal
   fec::testing::expect_error<fec::ValueError>([&] { (void)toy::classify({}); }, "sfp_toy::classify(): no trajectories");
-  fec::testing::expect_error<fec::ValueError>([&] { (void)toy::mid_x(toy::Trajectory(4)); }, "a trajectory of 4 points has no points 3 and 4");
+  fec::testing::expect_error<fec::ValueError>([&] { (void)toy::mid_x(toy::Trajectory(4)); },
+                                              "a trajectory of 4 points has no points 3 and 4");
 }
 
 }  // namespace FEC_TEST_UNIT
