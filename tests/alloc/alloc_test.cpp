@@ -14,6 +14,7 @@
 #include "fec/encoders/conv_encoder.hpp"
 #include "fec/nn.hpp"
 #include "fec/policy/residual.hpp"
+#include "fec/policy/sfp.hpp"
 #include "fec/rl/replay_buffer.hpp"
 
 #if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
@@ -210,6 +211,41 @@ TEST(AllocationFree, ResidualPolicyStep) {
                 "%ld heap allocations in 1000 steps after warm-up\n", name, n);
     for (int j = 0; j < 6; ++j) EXPECT_LE(std::abs(action[j]), 1.f);
     EXPECT_EQ(std::abs(action[6]), 1.f);
+  }
+}
+
+TEST(AllocationFree, StreamingFlowPolicyStep) {
+  skip_without_counting();
+  if (IsSkipped()) return;
+  // SfpPolicy::next_action() with the paper's authors' flow (chunk 8, re-planning every 4
+  // actions) for the kitchen's sizes (K = 4, d_e = 32, 8 proprioception values, T = 16, d_g =
+  // 256): g from the future clip, then one streamed action, re-plans included, for each of
+  // the three integrators.
+  for (const auto method : {policy::FlowIntegrator::euler, policy::FlowIntegrator::heun, policy::FlowIntegrator::rk4}) {
+    Generator gen(13);
+    encoders::ConvEncoder<float> enc({.in_channels = 3, .width = 4, .depth = 2, .max_width = 8, .embedding_dim = 32}, gen);
+    policy::SfpPolicyOptions o = policy::sfp_fec_options();
+    o.proprio_dim = 8;
+    o.integrator = method;
+    policy::SfpPolicy<encoders::ConvEncoder<float>> sfp(std::move(enc), o, gen);
+    const Tensor<float> clip = randn<float>({1, 16, 32}, gen);
+    policy::BCInput<float> in{Var<float>(randn<float>({1, 4, 1, 32}, gen)), Var<float>(randn<float>({1, 4, 8}, gen)),
+                              Var<float>(), {0}};
+    NoGradGuard no_grad;
+    sfp.reset_stream();
+    float sum = 0;
+    auto step = [&] {
+      in.g = sfp.future(Var<float>(clip));
+      sum += sfp.next_action(in, gen)[0];
+    };
+    for (int i = 0; i < 8; ++i) step();  // two chunks fill the caches
+    const long n = allocations_in([&] {
+      for (int i = 0; i < 200; ++i) step();
+    });
+    EXPECT_EQ(n, 0) << policy::to_string(method) << ": heap allocations in 200 streamed actions";
+    std::printf("SFP next_action (%s, chunk 8, execute 4), batch 1: %ld heap allocations in 200 actions after warm-up\n",
+                std::string(policy::to_string(method)).c_str(), n);
+    EXPECT_TRUE(std::isfinite(sum));
   }
 }
 

@@ -10,9 +10,10 @@
 
 namespace fec::kernels {
 
-/// out[i_0..i_r] = x[i_perm...]: out.shape[d] = x.shape[perm[d]].
+/// out[i_0..i_r] = x[i_perm...]: out.shape[d] = x.shape[perm[d]]. The permutation is a Shape,
+/// the library's inline index list, so permuting allocates nothing but the output.
 template <std::floating_point T>
-Tensor<T> permute(const Tensor<T>& x, const std::vector<index_t>& perm) {
+Tensor<T> permute(const Tensor<T>& x, const Shape& perm) {
   const index_t rank = x.dim();
   Shape out_shape(rank), src_strides(rank);
   const Shape xs = contiguous_strides(x.shape());
@@ -46,8 +47,8 @@ Tensor<T> permute(const Tensor<T>& x, const std::vector<index_t>& perm) {
 }
 
 /// The inverse permutation: inverse(perm)[perm[d]] = d.
-inline std::vector<index_t> inverse_permutation(const std::vector<index_t>& perm) {
-  std::vector<index_t> inv(perm.size());
+inline Shape inverse_permutation(const Shape& perm) {
+  Shape inv(perm.size());
   for (std::size_t d = 0; d < perm.size(); ++d) inv[perm[d]] = static_cast<index_t>(d);
   return inv;
 }

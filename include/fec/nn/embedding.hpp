@@ -45,6 +45,9 @@ Var<T> embedding(const std::vector<index_t>& indices, const Shape& index_shape, 
   parallel_for(0, count, std::max<index_t>(1, 16384 / std::max<index_t>(dim, 1)), [&](index_t lo, index_t hi) {
     for (index_t k = lo; k < hi; ++k) std::copy_n(pw + indices[k] * dim, dim, py + k * dim);
   });
+  // The rule keeps a copy of the indices: make it only when a graph is recorded, so that
+  // inference allocates nothing here.
+  if (!autograd::is_grad_enabled() || !weight.requires_grad()) return Var<T>(std::move(y));
   return autograd::record(std::move(y), "embedding", {&weight},
                           [indices, dim, padding_idx](autograd::Node<T>& n) {
                             Tensor<T> gw = Tensor<T>::zeros(n.input_shape(0));
@@ -83,8 +86,6 @@ Tensor<T> timestep_embedding(const Tensor<T>& timesteps, index_t dim, const Time
   // Same order of operations as diffusers, each step rounded to T.
   const T neg_log_period = static_cast<T>(-std::log(opt.max_period));
   const T denom = static_cast<T>(static_cast<double>(half) - opt.downscale_freq_shift);
-  std::vector<T> freq(static_cast<std::size_t>(half));
-  for (index_t i = 0; i < half; ++i) freq[i] = std::exp(neg_log_period * static_cast<T>(i) / denom);
   const index_t n = timesteps.shape()[0];
   Tensor<T> out = Tensor<T>::zeros({n, dim});
   const T scale = static_cast<T>(opt.scale);
@@ -92,7 +93,8 @@ Tensor<T> timestep_embedding(const Tensor<T>& timesteps, index_t dim, const Time
   for (index_t r = 0; r < n; ++r) {
     T* row = out.data() + r * dim;
     for (index_t i = 0; i < half; ++i) {
-      const T arg = scale * (timesteps[r] * freq[i]);
+      const T freq = std::exp(neg_log_period * static_cast<T>(i) / denom);  // per element: no buffer to allocate
+      const T arg = scale * (timesteps[r] * freq);
       row[sin_at + i] = std::sin(arg);
       row[cos_at + i] = std::cos(arg);
     }

@@ -59,15 +59,15 @@ Var<T> squeeze(const Var<T>& x, index_t dim) {
 
 /// Reorders dimensions: out.shape[d] = x.shape[perm[d]].
 template <std::floating_point T>
-Var<T> permute(const Var<T>& x, std::vector<index_t> perm) {
+Var<T> permute(const Var<T>& x, Shape perm) {
   const index_t rank = x.dim();
   FEC_CHECK(static_cast<index_t>(perm.size()) == rank, ShapeError, "permute(): ", perm.size(),
             " dims given for a tensor of shape ", to_string(x.shape()));
-  std::vector<bool> used(rank, false);
+  unsigned used = 0;  // one bit per dimension (rank <= Shape::kMaxRank)
   for (auto& p : perm) {
     p = normalize_dim(p, rank, "permute()");
-    FEC_CHECK(!used[p], ShapeError, "permute(): dimension ", p, " appears twice");
-    used[p] = true;
+    FEC_CHECK(!(used >> p & 1u), ShapeError, "permute(): dimension ", p, " appears twice");
+    used |= 1u << p;
   }
   return autograd::record(kernels::permute(x.value(), perm), "permute", {&x}, [perm](autograd::Node<T>& n) {
     ops::detail::send(n, 0, kernels::permute(n.grad, kernels::inverse_permutation(perm)));
@@ -77,10 +77,10 @@ Var<T> permute(const Var<T>& x, std::vector<index_t> perm) {
 /// Swaps two dimensions.
 template <std::floating_point T>
 Var<T> transpose(const Var<T>& x, index_t d0, index_t d1) {
-  std::vector<index_t> perm(x.dim());
+  Shape perm(static_cast<std::size_t>(x.dim()));
   std::iota(perm.begin(), perm.end(), index_t{0});
   std::swap(perm[normalize_dim(d0, x.dim(), "transpose()")], perm[normalize_dim(d1, x.dim(), "transpose()")]);
-  return permute(x, std::move(perm));
+  return permute(x, perm);
 }
 
 /// x[..., start:end:step, ...] along `dim`, with Python's rules: negative start/end count
