@@ -13,7 +13,8 @@
 //   kitchen_bc [--tasks open_drawer,close_drawer,turn_on_led] [--demos 50] [--eval 20]
 //                  [--epochs 80] [--seed 0] [--out kitchen_bc.safetensors] [--json kitchen_bc.json]
 //                  [--dataset DIR] [--no-future-model] [--quiet]
-//                  [--controller bc|sfp] [--sfp-preset fec|authors] [--lr LR]
+//                  [--controller bc|sfp] [--sfp-preset fec|authors] [--lr LR] [--load WEIGHTS]
+//                  [--execute N] [--integrator euler|heun|rk4] [--steps-per-point N]
 // SFP trains with the paper's authors' values (sfp_fec_train_options: AdamW lr 5e-5, batch 64)
 // unless --lr is given, keeps an exponential moving average of its weights for evaluation, and
 // is evaluated by streaming (kitchen/sfp.hpp).
@@ -47,6 +48,10 @@ struct Args {
   std::string dataset_dir, controller = "bc", sfp_preset = "fec";
   int demos = 50, eval = 20, epochs = 80, patience = 10;
   double lr = 0;  // 0: the controller's default
+  std::string load;  // evaluate these weights instead of training
+  int execute = 0;   // SFP: actions per chunk (0: the preset's)
+  std::string integrator = "euler";
+  int steps_per_point = 1;
   std::uint64_t seed = 0;
   bool no_future_model = false, quiet = false;
 };
@@ -92,9 +97,16 @@ int run(Policy& policy, const Args& args, const std::vector<fec::kitchen::TaskId
   std::printf("fec kitchen BC: %ld demonstrations (%d expert failures dropped), %ld samples, recorded and encoded in %.1f s\n",
               static_cast<long>(data.num_segments()), failed, static_cast<long>(data.num_samples()), seconds_since(t_rec));
 
-  const fec::policy::BCTrainResult tr = train_policy(data);
-  std::printf("trained %zu epochs in %.1f s (best epoch %d, validation loss %.4f%s); weights in %s\n", tr.history.size(),
-              tr.seconds, tr.best_epoch, tr.best_val_loss, tr.stopped_early ? ", stopped early" : "", args.out.c_str());
+  fec::policy::BCTrainResult tr;
+  if (args.load.empty()) {
+    tr = train_policy(data);
+    std::printf("trained %zu epochs in %.1f s (best epoch %d, validation loss %.4f%s); weights in %s\n", tr.history.size(),
+                tr.seconds, tr.best_epoch, tr.best_val_loss, tr.stopped_early ? ", stopped early" : "", args.out.c_str());
+  } else {
+    fec::nn::load_state_dict(policy, fec::io::load_tensors<float>(args.load));  // statistics included
+    fec::nn::eval<float>(policy);
+    std::printf("evaluating the weights of %s\n", args.load.c_str());
+  }
 
   // Closed-loop evaluation on held-out seeds.
   const std::vector<FutureCondition> conditions =
@@ -129,6 +141,12 @@ int run(Policy& policy, const Args& args, const std::vector<fec::kitchen::TaskId
   results["demos_per_task"] = demos;
   results["seed"] = args.seed;
   results["controller"] = args.controller;
+  results["loaded"] = args.load;
+  if constexpr (requires { policy.options().execute; }) {
+    results["execute"] = policy.options().execute;
+    results["integrator"] = args.integrator;
+    results["steps_per_point"] = args.steps_per_point;
+  }
   results["epochs"] = tr.history.size();
   results["best_epoch"] = tr.best_epoch;
   results["train_seconds"] = tr.seconds;
@@ -156,6 +174,12 @@ int main(int argc, char** argv) {
   app.add_option("--sfp-preset", args.sfp_preset, "SFP flow values: fec (sigma0 0.4, k 10, chunk 8) or authors (0.2, 0, 16 executing 8)")
       ->check(CLI::IsMember({"fec", "authors"}));
   app.add_option("--lr", args.lr, "learning rate (default: BC 1e-4, SFP 5e-5)")->check(CLI::PositiveNumber);
+  app.add_option("--load", args.load, "evaluate these weights (a --out file of an earlier run) instead of training");
+  app.add_option("--execute", args.execute, "SFP: actions executed per chunk before re-planning (default: the preset's)")
+      ->check(CLI::Range(1, 1000));
+  app.add_option("--integrator", args.integrator, "SFP: euler, heun or rk4")->check(CLI::IsMember({"euler", "heun", "rk4"}));
+  app.add_option("--steps-per-point", args.steps_per_point, "SFP: integration steps per chunk point")
+      ->check(CLI::Range(1, 1000));
   app.add_flag("--no-future-model", args.no_future_model, "train a NoFuture model (no g input) instead");
   app.add_flag("--quiet", args.quiet, "no progress bars");
   CLI11_PARSE(app, argc, argv);
@@ -182,8 +206,13 @@ int main(int argc, char** argv) {
     }
     const auto preset = args.sfp_preset == "fec" ? fec::policy::sfp_fec_options() : fec::policy::sfp_authors_options();
     kitchen::KitchenSfpPolicy policy = kitchen::make_kitchen_sfp_policy(n_tasks, !args.no_future_model, args.seed, preset);
-    std::printf("fec kitchen SFP: sigma0 %.2f, k %.1f, chunk %ld executing %ld\n", preset.flow.sigma0, preset.flow.k,
-                static_cast<long>(preset.chunk), static_cast<long>(preset.execute));
+    const auto method = args.integrator == "heun"  ? fec::policy::FlowIntegrator::heun
+                        : args.integrator == "rk4" ? fec::policy::FlowIntegrator::rk4
+                                                   : fec::policy::FlowIntegrator::euler;
+    policy.set_streaming(args.execute > 0 ? args.execute : preset.execute, method, args.steps_per_point);
+    std::printf("fec kitchen SFP: sigma0 %.2f, k %.1f, chunk %ld executing %ld, %s x %d per point\n", preset.flow.sigma0,
+                preset.flow.k, static_cast<long>(preset.chunk), static_cast<long>(policy.options().execute),
+                args.integrator.c_str(), args.steps_per_point);
     return run(
         policy, args, tasks,
         [&](const fec::policy::BCDataset<float>& data) {

@@ -190,6 +190,19 @@ TEST(SfpPolicy, StreamsReplansAndStartsFromTheLastAction) {
     EXPECT_TRUE(a[2] == 1.0f || a[2] == -1.0f);
   }
   EXPECT_EQ(replans, (std::vector<bool>{true, false, true, false, true, false}));
+  // Streaming is not learned: it can change after training.
+  p.set_streaming(3, fec::policy::FlowIntegrator::rk4, 2);
+  replans.clear();
+  for (int i = 0; i < 7; ++i) {
+    replans.push_back(p.replans());
+    p.next_action(in, gen);
+  }
+  EXPECT_EQ(replans, (std::vector<bool>{true, false, false, true, false, false, true}));
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { p.set_streaming(4, fec::policy::FlowIntegrator::euler, 1); },
+                                           {"set_streaming()", "execute must be in 1 .. 3", "got 4"}));
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { p.set_streaming(1, fec::policy::FlowIntegrator::euler, 0); },
+                                           {"steps_per_point must be >= 1, got 0"}));
+  EXPECT_EQ(p.options().execute, 3);
   const float start[3] = {0.5f, -0.25f, 1.0f};
   p.reset_stream(start);
   for (int i = 0; i < 4; ++i) {

@@ -101,10 +101,7 @@ class SfpPolicy : public nn::Module {
     detail::check_sfp_options(opt.flow, call);
     FEC_CHECK(opt.chunk >= 2, ValueError, call, ": a chunk needs at least 2 points (its start and one action), got ",
               opt.chunk);
-    FEC_CHECK(opt.execute >= 1 && opt.execute <= opt.chunk - 1, ValueError, call, ": execute must be in 1 .. ",
-              opt.chunk - 1, " (the chunk of ", opt.chunk, " points streams ", opt.chunk - 1, " actions), got ",
-              opt.execute);
-    FEC_CHECK(opt.steps_per_point >= 1, ValueError, call, ": steps_per_point must be >= 1, got ", opt.steps_per_point);
+    check_stream(opt.execute, opt.steps_per_point, call);
     FEC_CHECK(opt.arm_dim >= 1, ValueError, call, ": arm_dim must be >= 1, got ", opt.arm_dim);
     for (index_t w : opt.gripper_hidden)
       FEC_CHECK(w >= 1, ValueError, call, ": gripper_hidden widths must be >= 1, got ", w);
@@ -220,6 +217,18 @@ class SfpPolicy : public nn::Module {
     scaler_.normalize_into(last_.data(), 1, last_z_.data(), nullptr);
     planned_ = false;
   }
+  /// Changes how the policy streams (none of it is learned): the actions executed per chunk,
+  /// the integrator and its steps per chunk point. The chunk in progress is dropped.
+  void set_streaming(index_t execute, FlowIntegrator method, index_t steps_per_point) {
+    check_stream(execute, steps_per_point, "SfpPolicy::set_streaming()");
+    options_.execute = execute;
+    options_.integrator = method;
+    options_.steps_per_point = steps_per_point;
+    stream_ = FlowStream<T>({.dim = options_.arm_dim, .chunk = options_.chunk, .steps_per_point = steps_per_point,
+                             .method = method});
+    planned_ = false;
+  }
+
   /// Whether the next next_action() re-plans (and so reads its observation).
   bool replans() const { return !planned_ || executed_ >= options_.execute; }
 
@@ -265,6 +274,13 @@ class SfpPolicy : public nn::Module {
   }
 
  private:
+  void check_stream(index_t execute, index_t steps_per_point, const char* call) const {
+    FEC_CHECK(execute >= 1 && execute <= options_.chunk - 1, ValueError, call, ": execute must be in 1 .. ",
+              options_.chunk - 1, " (the chunk of ", options_.chunk, " points streams ", options_.chunk - 1,
+              " actions), got ", execute);
+    FEC_CHECK(steps_per_point >= 1, ValueError, call, ": steps_per_point must be >= 1, got ", steps_per_point);
+  }
+
   void ensure_stream_buffers() {
     if (!last_.empty()) return;
     const index_t a = options_.arm_dim;
