@@ -1,0 +1,239 @@
+// tests/policy/flow_unet_test.cpp: policy::FlowVelocityUNet1D, the 1-D temporal U-Net
+// velocity network. PyTorch parity of the output and of every gradient (x, context, each
+// parameter) for both resampling modes, against tests/data/policy/flow_unet.safetensors
+// (tests/fixtures/gen_flow_unet.py: a float64 reference with Diffusion Policy's
+// ConditionalUnet1D semantics, its state-dict names mapped onto fec's); refused options and
+// shapes; and a small fit of a context-dependent velocity field, fixed seed.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <string>
+
+#include "fec/ops/loss.hpp"
+#include "fec/optim/adam.hpp"
+#include "fec/policy/flow_unet.hpp"
+#include "support/expect_error.hpp"
+#include "support/fixtures.hpp"
+
+namespace FEC_TEST_UNIT {
+
+using fec::index_t;
+using fec::Tensor;
+using fec::Var;
+using fec::policy::FlowUNetResample;
+using fec::policy::FlowVelocityUNet1D;
+using fec::policy::FlowVelocityUNet1DOptions;
+using fec::testing::allclose;
+using fec::testing::fixture_entry;
+using fec::testing::throws_with;
+
+using Fixture = std::map<std::string, Tensor<float>>;
+
+// The options gen_flow_unet.py used for each case.
+FlowVelocityUNet1DOptions case_options(const std::string& c) {
+  FlowVelocityUNet1DOptions o{.dim = 2, .context_dim = 3, .groups = 2, .time_dim = 8, .time_scale = 100.0};
+  if (c == "linear1") {
+    o.length = 1;
+    o.down_dims = {4, 8};
+    o.kernel_size = 5;
+    o.resample = FlowUNetResample::linear;
+  } else {
+    o.length = 8;
+    o.down_dims = {4, 8, 8};
+    o.kernel_size = 3;
+    o.resample = FlowUNetResample::conv;
+  }
+  return o;
+}
+
+void check_parity(const std::string& c) {
+  SCOPED_TRACE("case " + c);
+  const Fixture f = fec::testing::load_fixture<float>("policy/flow_unet.safetensors");
+  fec::Generator gen(0);
+  FlowVelocityUNet1D<float> net(case_options(c), gen);
+  fec::nn::StateDict<float> state;
+  const std::string prefix = c + "/state/";
+  for (const auto& [name, t] : f)
+    if (name.rfind(prefix, 0) == 0) state.emplace(name.substr(prefix.size()), t);
+  // Strict: every fec name has a reference entry and every reference entry a fec parameter.
+  fec::nn::load_state_dict(net, state, /*strict=*/true);
+  Var<float> x = fec::param(fixture_entry(f, c + "/x").clone());
+  Var<float> ctx = fec::param(fixture_entry(f, c + "/context").clone());
+  const Var<float> y = net.forward(x, fixture_entry(f, c + "/t"), ctx);
+  // float32 against the float64 reference; measured worst errors are ~1e-5 (the time
+  // embedding of 100 t in float32 carries most of it).
+  constexpr double rtol = 2e-4;
+  EXPECT_TRUE(allclose(y.value(), fixture_entry(f, c + "/output"), rtol));
+  y.backward(fixture_entry(f, c + "/grad_output"));
+  EXPECT_TRUE(allclose(x.grad(), fixture_entry(f, c + "/grad_x"), rtol));
+  EXPECT_TRUE(allclose(ctx.grad(), fixture_entry(f, c + "/grad_context"), rtol));
+  index_t checked = 0;
+  for (const auto& [name, p] : fec::nn::named_parameters<float>(net)) {
+    ASSERT_TRUE(p.grad().defined()) << name;
+    EXPECT_TRUE(allclose(p.grad(), fixture_entry(f, c + "/grad/" + name), rtol)) << name;
+    ++checked;
+  }
+  EXPECT_EQ(checked * 2 + 7, static_cast<index_t>(std::count_if(f.begin(), f.end(), [&](const auto& e) {
+              return e.first.rfind(c + "/", 0) == 0;
+            })));
+}
+
+TEST(FlowUNet, MatchesTorchLinearResampleLength1) { check_parity("linear1"); }
+TEST(FlowUNet, MatchesTorchConvResampleLength8) { check_parity("conv8"); }
+
+TEST(FlowUNet, ReturnsTheShapeOfX) {
+  fec::Generator gen(1);
+  FlowVelocityUNet1D<float> flat({.dim = 3, .length = 1, .down_dims = {8, 16}, .groups = 4}, gen);
+  const Tensor<float> t = Tensor<float>::full({5, 1}, 0.5f);
+  EXPECT_EQ(flat.forward(Var<float>(Tensor<float>::zeros({5, 3})), t).shape(), fec::Shape({5, 3}));
+  EXPECT_EQ(flat.forward(Var<float>(Tensor<float>::zeros({5, 1, 3})), t).shape(), fec::Shape({5, 1, 3}));
+  FlowVelocityUNet1D<float> seq(
+      {.dim = 3, .length = 4, .down_dims = {8, 8, 16}, .groups = 4, .resample = FlowUNetResample::conv}, gen);
+  EXPECT_EQ(seq.forward(Var<float>(Tensor<float>::zeros({5, 4, 3})), t).shape(), fec::Shape({5, 4, 3}));
+  // Linear resampling keeps any length, including one conv could not halve.
+  FlowVelocityUNet1D<float> odd({.dim = 3, .length = 3, .down_dims = {8, 16}, .groups = 4}, gen);
+  EXPECT_EQ(odd.forward(Var<float>(Tensor<float>::zeros({2, 3, 3})), Tensor<float>::full({2, 1}, 0.1f)).shape(),
+            fec::Shape({2, 3, 3}));
+}
+
+TEST(FlowUNet, RefusesBadOptions) {
+  fec::Generator gen(2);
+  using E = fec::ValueError;
+  auto make = [&](FlowVelocityUNet1DOptions o) { return [&gen, o] { FlowVelocityUNet1D<float> n(o, gen); }; };
+  const FlowVelocityUNet1DOptions ok{.dim = 2, .down_dims = {8, 16}, .groups = 4};
+  auto with = [&](auto edit) {
+    FlowVelocityUNet1DOptions o = ok;
+    edit(o);
+    return o;
+  };
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.dim = 0; })), {"FlowVelocityUNet1D()", "dim=0"}));
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.length = 0; })), {"FlowVelocityUNet1D()", "length=0"}));
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.context_dim = -1; })), {"context_dim=-1"}));
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.down_dims = {}; })), {"down_dims", "at least one level"}));
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.down_dims = {8, 12}; o.groups = 8; })),
+                             {"groups=8", "divide every width", "[8, 12]"}));
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.groups = 0; })), {"groups must be >= 1, got 0"}));
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.kernel_size = 4; })), {"kernel_size must be odd", "got 4"}));
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.time_dim = 7; })), {"time_dim", "got 7"}));
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.time_dim = 2; })), {"time_dim", "got 2"}));
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.time_scale = 0; })), {"time_scale", "got 0"}));
+  // conv resampling: length 1 cannot be halved; 6 is not divisible by 2^(3-1).
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) { o.resample = FlowUNetResample::conv; })),
+                             {"divisible by 2", "length=1", "resample = linear"}));
+  EXPECT_TRUE(throws_with<E>(make(with([](auto& o) {
+                               o.resample = FlowUNetResample::conv;
+                               o.length = 6;
+                               o.down_dims = {8, 8, 16};
+                             })),
+                             {"3 levels", "divisible by 4", "length=6"}));
+  // A single level has no resampling, so conv accepts any length.
+  EXPECT_NO_THROW(make(with([](auto& o) {
+    o.resample = FlowUNetResample::conv;
+    o.length = 3;
+    o.down_dims = {8};
+  }))());
+}
+
+TEST(FlowUNet, RefusesBadShapes) {
+  fec::Generator gen(3);
+  using E = fec::ShapeError;
+  const FlowVelocityUNet1D<float> net({.dim = 2, .length = 4, .context_dim = 3, .down_dims = {8, 16}, .groups = 4},
+                                      gen);
+  const Var<float> x(Tensor<float>::zeros({2, 4, 2})), c(Tensor<float>::zeros({2, 3}));
+  const Tensor<float> t = Tensor<float>::zeros({2, 1});
+  const char* call = "FlowVelocityUNet1D::forward()";
+  EXPECT_NO_THROW(net.forward(x, t, c));
+  EXPECT_TRUE(throws_with<E>([&] { net.forward(Var<float>(Tensor<float>::zeros({2, 2})), t, c); },
+                             {call, "expected x [N, 4, 2]", "got [2, 2]"}));
+  EXPECT_TRUE(throws_with<E>([&] { net.forward(Var<float>(Tensor<float>::zeros({2, 4, 3})), t, c); },
+                             {call, "got [2, 4, 3]"}));
+  EXPECT_TRUE(throws_with<E>([&] { net.forward(x, Tensor<float>::zeros({2}), c); }, {call, "expected t [2, 1]"}));
+  EXPECT_TRUE(throws_with<E>([&] { net.forward(x, t, Var<float>(Tensor<float>::zeros({2, 4}))); },
+                             {call, "expected context [2, 3]", "got [2, 4]"}));
+  EXPECT_TRUE(throws_with<E>([&] { net.forward(x, t); }, {call, "expected context [2, 3]", "none"}));
+  const FlowVelocityUNet1D<float> uncond({.dim = 2, .down_dims = {8, 16}, .groups = 4}, gen);
+  EXPECT_TRUE(throws_with<E>([&] { uncond.forward(Var<float>(Tensor<float>::zeros({2, 2})), t, c); },
+                             {call, "takes no context"}));
+  EXPECT_TRUE(throws_with<E>([&] { uncond.forward(Var<float>(Tensor<float>::zeros({2, 3, 2})), t); },
+                             {call, "expected x [N, 1, 2] or [N, 2]", "got [2, 3, 2]"}));
+}
+
+// A velocity field that depends on the context, on t and, for L > 1, on the position:
+//   v*[i, 0] = c_0 s_i - x[i, 0],  v*[i, 1] = c_1 (1 - t) s_i - x[i, 1],  s_i = cos(pi i / L).
+struct Batch {
+  Tensor<float> x, t, c, v;
+};
+Batch draw(fec::Generator& gen, index_t n, index_t length) {
+  Batch b{Tensor<float>::empty({n, length, 2}), Tensor<float>::empty({n, 1}), Tensor<float>::empty({n, 2}),
+          Tensor<float>::empty({n, length, 2})};
+  for (index_t k = 0; k < n; ++k) {
+    b.t.data()[k] = float(gen.uniform01());
+    b.c.data()[2 * k] = float(gen.normal());
+    b.c.data()[2 * k + 1] = float(gen.normal());
+    for (index_t i = 0; i < length; ++i) {
+      const double s = std::cos(std::numbers::pi * double(i) / double(length));
+      for (index_t d = 0; d < 2; ++d) {
+        const index_t at = (k * length + i) * 2 + d;
+        b.x.data()[at] = float(gen.normal());
+        const double drive = d == 0 ? b.c.data()[2 * k] : b.c.data()[2 * k + 1] * (1.0 - b.t.data()[k]);
+        b.v.data()[at] = float(drive * s - b.x.data()[at]);
+      }
+    }
+  }
+  return b;
+}
+
+// Trains `steps` Adam steps; returns {held-out loss, held-out loss with the contexts of the
+// batch rotated by one sample (the wrong context for every row)}.
+std::pair<double, double> fit(FlowVelocityUNet1D<float>& net, fec::Generator& gen, int steps) {
+  const index_t length = net.options().length;
+  fec::optim::Adam<float> adam(fec::nn::parameters<float>(net), {.lr = 3e-3});
+  for (int s = 0; s < steps; ++s) {
+    const Batch b = draw(gen, 64, length);
+    adam.zero_grad();
+    fec::mse_loss(net.forward(Var<float>(b.x), b.t, Var<float>(b.c)), Var<float>(b.v)).backward();
+    adam.step();
+  }
+  fec::NoGradGuard ng;
+  const Batch b = draw(gen, 512, length);
+  Tensor<float> rotated = Tensor<float>::empty({512, 2});
+  for (index_t k = 0; k < 512; ++k)
+    for (index_t d = 0; d < 2; ++d) rotated.data()[2 * k + d] = b.c.data()[2 * ((k + 1) % 512) + d];
+  const double loss = fec::mse_loss(net.forward(Var<float>(b.x), b.t, Var<float>(b.c)), Var<float>(b.v)).value()[0];
+  const double wrong =
+      fec::mse_loss(net.forward(Var<float>(b.x), b.t, Var<float>(rotated)), Var<float>(b.v)).value()[0];
+  return {loss, wrong};
+}
+
+TEST(FlowUNet, FitsAConditionalVelocityLinearLength1) {
+  fec::Generator gen(7);
+  FlowVelocityUNet1D<float> net(
+      {.dim = 2, .length = 1, .context_dim = 2, .down_dims = {16, 32}, .groups = 4, .time_dim = 16, .time_scale = 10.0},
+      gen);
+  const auto [loss, wrong] = fit(net, gen, 300);
+  std::printf("linear, L = 1: held-out loss %.5f, with the wrong context %.5f\n", loss, wrong);
+  EXPECT_LT(loss, 1.0);
+  EXPECT_GT(wrong, 10 * loss);
+}
+
+TEST(FlowUNet, FitsAConditionalVelocityConvLength8) {
+  fec::Generator gen(8);
+  FlowVelocityUNet1D<float> net({.dim = 2,
+                                 .length = 8,
+                                 .context_dim = 2,
+                                 .down_dims = {16, 32},
+                                 .groups = 4,
+                                 .time_dim = 16,
+                                 .time_scale = 10.0,
+                                 .resample = FlowUNetResample::conv},
+                                gen);
+  const auto [loss, wrong] = fit(net, gen, 300);
+  std::printf("conv, L = 8: held-out loss %.5f, with the wrong context %.5f\n", loss, wrong);
+  EXPECT_LT(loss, 1.0);
+  EXPECT_GT(wrong, 10 * loss);
+}
+
+}  // namespace FEC_TEST_UNIT
