@@ -63,17 +63,18 @@ void check_parity(const std::string& c) {
   Var<float> x = fec::param(fixture_entry(f, c + "/x").clone());
   Var<float> ctx = fec::param(fixture_entry(f, c + "/context").clone());
   const Var<float> y = net.forward(x, fixture_entry(f, c + "/t"), ctx);
-  // float32 against the float64 reference; measured worst errors are ~1e-5 (the time
-  // embedding of 100 t in float32 carries most of it).
-  constexpr double rtol = 2e-4;
-  EXPECT_TRUE(allclose(y.value(), fixture_entry(f, c + "/output"), rtol));
+  // float32 against the float64 reference. Relative 2e-4, and an absolute floor of 1e-5 for
+  // entries near zero: the worst gradient misses measured were ~3e-6 absolute on tensors of
+  // maximum 3 to 14 (float rounding, e.g. of the sinusoid of 100 t), 5e-4 relative there.
+  constexpr double rtol = 2e-4, atol = 1e-5;
+  EXPECT_TRUE(allclose(y.value(), fixture_entry(f, c + "/output"), rtol, atol));
   y.backward(fixture_entry(f, c + "/grad_output"));
-  EXPECT_TRUE(allclose(x.grad(), fixture_entry(f, c + "/grad_x"), rtol));
-  EXPECT_TRUE(allclose(ctx.grad(), fixture_entry(f, c + "/grad_context"), rtol));
+  EXPECT_TRUE(allclose(x.grad(), fixture_entry(f, c + "/grad_x"), rtol, atol));
+  EXPECT_TRUE(allclose(ctx.grad(), fixture_entry(f, c + "/grad_context"), rtol, atol));
   index_t checked = 0;
   for (const auto& [name, p] : fec::nn::named_parameters<float>(net)) {
     ASSERT_TRUE(p.grad().defined()) << name;
-    EXPECT_TRUE(allclose(p.grad(), fixture_entry(f, c + "/grad/" + name), rtol)) << name;
+    EXPECT_TRUE(allclose(p.grad(), fixture_entry(f, c + "/grad/" + name), rtol, atol)) << name;
     ++checked;
   }
   EXPECT_EQ(checked * 2 + 7, static_cast<index_t>(std::count_if(f.begin(), f.end(), [&](const auto& e) {
@@ -186,10 +187,24 @@ Batch draw(fec::Generator& gen, index_t n, index_t length) {
   return b;
 }
 
-// Trains `steps` Adam steps; returns {held-out loss, held-out loss with the contexts of the
-// batch rotated by one sample (the wrong context for every row)}.
-std::pair<double, double> fit(FlowVelocityUNet1D<float>& net, fec::Generator& gen, int steps) {
-  const index_t length = net.options().length;
+struct Fit {
+  double before, after, wrong_context;
+};
+
+// Held-out loss (512 fresh samples) before and after `steps` Adam steps at batch 64, and
+// after them with each row given the next row's context (the wrong one).
+Fit fit(FlowVelocityUNet1D<float>& net, fec::Generator& gen, int steps) {
+  const index_t length = net.options().length, n = 512;
+  const Batch held = draw(gen, n, length);
+  Tensor<float> rotated = Tensor<float>::empty({n, 2});
+  for (index_t k = 0; k < n; ++k)
+    for (index_t d = 0; d < 2; ++d) rotated.data()[2 * k + d] = held.c.data()[2 * ((k + 1) % n) + d];
+  auto held_loss = [&](const Tensor<float>& c) {
+    fec::NoGradGuard ng;
+    return double(fec::mse_loss(net.forward(Var<float>(held.x), held.t, Var<float>(c)), Var<float>(held.v)).value()[0]);
+  };
+  Fit r{};
+  r.before = held_loss(held.c);
   fec::optim::Adam<float> adam(fec::nn::parameters<float>(net), {.lr = 3e-3});
   for (int s = 0; s < steps; ++s) {
     const Batch b = draw(gen, 64, length);
@@ -197,15 +212,11 @@ std::pair<double, double> fit(FlowVelocityUNet1D<float>& net, fec::Generator& ge
     fec::mse_loss(net.forward(Var<float>(b.x), b.t, Var<float>(b.c)), Var<float>(b.v)).backward();
     adam.step();
   }
-  fec::NoGradGuard ng;
-  const Batch b = draw(gen, 512, length);
-  Tensor<float> rotated = Tensor<float>::empty({512, 2});
-  for (index_t k = 0; k < 512; ++k)
-    for (index_t d = 0; d < 2; ++d) rotated.data()[2 * k + d] = b.c.data()[2 * ((k + 1) % 512) + d];
-  const double loss = fec::mse_loss(net.forward(Var<float>(b.x), b.t, Var<float>(b.c)), Var<float>(b.v)).value()[0];
-  const double wrong =
-      fec::mse_loss(net.forward(Var<float>(b.x), b.t, Var<float>(rotated)), Var<float>(b.v)).value()[0];
-  return {loss, wrong};
+  r.after = held_loss(held.c);
+  r.wrong_context = held_loss(rotated);
+  std::printf("L = %lld: held-out loss %.4f before, %.4f after %d steps, %.4f with the wrong context\n",
+              static_cast<long long>(length), r.before, r.after, steps, r.wrong_context);
+  return r;
 }
 
 TEST(FlowUNet, FitsAConditionalVelocityLinearLength1) {
@@ -213,10 +224,11 @@ TEST(FlowUNet, FitsAConditionalVelocityLinearLength1) {
   FlowVelocityUNet1D<float> net(
       {.dim = 2, .length = 1, .context_dim = 2, .down_dims = {16, 32}, .groups = 4, .time_dim = 16, .time_scale = 10.0},
       gen);
-  const auto [loss, wrong] = fit(net, gen, 300);
-  std::printf("linear, L = 1: held-out loss %.5f, with the wrong context %.5f\n", loss, wrong);
-  EXPECT_LT(loss, 1.0);
-  EXPECT_GT(wrong, 10 * loss);
+  // Measured (seed 7): 1.655 before, 0.085 after, 1.322 with the wrong context.
+  const Fit r = fit(net, gen, 300);
+  EXPECT_LT(r.after, 0.13);
+  EXPECT_LT(r.after, r.before / 10);
+  EXPECT_GT(r.wrong_context, 8 * r.after);
 }
 
 TEST(FlowUNet, FitsAConditionalVelocityConvLength8) {
@@ -224,16 +236,18 @@ TEST(FlowUNet, FitsAConditionalVelocityConvLength8) {
   FlowVelocityUNet1D<float> net({.dim = 2,
                                  .length = 8,
                                  .context_dim = 2,
-                                 .down_dims = {16, 32},
+                                 .down_dims = {8, 16},
                                  .groups = 4,
                                  .time_dim = 16,
                                  .time_scale = 10.0,
                                  .resample = FlowUNetResample::conv},
                                 gen);
-  const auto [loss, wrong] = fit(net, gen, 300);
-  std::printf("conv, L = 8: held-out loss %.5f, with the wrong context %.5f\n", loss, wrong);
-  EXPECT_LT(loss, 1.0);
-  EXPECT_GT(wrong, 10 * loss);
+  // Measured (seed 8): 1.476 before, 0.085 after, 0.624 with the wrong context (the context
+  // drives half the variance here: s_i^2 averages 1/2 over the 8 points).
+  const Fit r = fit(net, gen, 200);
+  EXPECT_LT(r.after, 0.13);
+  EXPECT_LT(r.after, r.before / 10);
+  EXPECT_GT(r.wrong_context, 4 * r.after);
 }
 
 }  // namespace FEC_TEST_UNIT
