@@ -49,8 +49,21 @@ FlowVelocityUNet1DOptions case_options(const std::string& c) {
   return o;
 }
 
-void check_parity(const std::string& c) {
-  SCOPED_TRACE("case " + c);
+// Rows repeated `copies` times along the batch.
+Tensor<float> repeat_rows(const Tensor<float>& a, index_t copies) {
+  fec::Shape s = a.shape();
+  s[0] *= copies;
+  Tensor<float> out = Tensor<float>::empty(s);
+  for (index_t k = 0; k < copies; ++k) std::copy_n(a.data(), a.numel(), out.data() + k * a.numel());
+  return out;
+}
+
+// The fixture's batch of 3, or (copies > 1) that batch repeated: samples are independent,
+// so the output and the x / context gradients repeat and the parameter gradients scale by
+// `copies`. Repeating to 18 rows takes same_conv1d's Linear form at length 1 (batches of 16
+// or more), the batch of 3 its conv form.
+void check_parity(const std::string& c, index_t copies) {
+  SCOPED_TRACE("case " + c + ", copies " + std::to_string(copies));
   const Fixture f = fec::testing::load_fixture<float>("policy/flow_unet.safetensors");
   fec::Generator gen(0);
   FlowVelocityUNet1D<float> net(case_options(c), gen);
@@ -60,30 +73,41 @@ void check_parity(const std::string& c) {
     if (name.rfind(prefix, 0) == 0) state.emplace(name.substr(prefix.size()), t);
   // Strict: every fec name has a reference entry and every reference entry a fec parameter.
   fec::nn::load_state_dict(net, state, /*strict=*/true);
-  Var<float> x = fec::param(fixture_entry(f, c + "/x").clone());
-  Var<float> ctx = fec::param(fixture_entry(f, c + "/context").clone());
-  const Var<float> y = net.forward(x, fixture_entry(f, c + "/t"), ctx);
+  auto rep = [&](const std::string& e) { return repeat_rows(fixture_entry(f, c + "/" + e), copies); };
+  Var<float> x = fec::param(rep("x"));
+  Var<float> ctx = fec::param(rep("context"));
+  const Var<float> y = net.forward(x, rep("t"), ctx);
   // float32 against the float64 reference. Relative 2e-4, and an absolute floor of 1e-5 for
   // entries near zero: the worst gradient misses measured were ~3e-6 absolute on tensors of
   // maximum 3 to 14 (float rounding, e.g. of the sinusoid of 100 t), 5e-4 relative there.
   constexpr double rtol = 2e-4, atol = 1e-5;
-  EXPECT_TRUE(allclose(y.value(), fixture_entry(f, c + "/output"), rtol, atol));
-  y.backward(fixture_entry(f, c + "/grad_output"));
-  EXPECT_TRUE(allclose(x.grad(), fixture_entry(f, c + "/grad_x"), rtol, atol));
-  EXPECT_TRUE(allclose(ctx.grad(), fixture_entry(f, c + "/grad_context"), rtol, atol));
+  EXPECT_TRUE(allclose(y.value(), rep("output"), rtol, atol));
+  y.backward(rep("grad_output"));
+  EXPECT_TRUE(allclose(x.grad(), rep("grad_x"), rtol, atol));
+  EXPECT_TRUE(allclose(ctx.grad(), rep("grad_context"), rtol, atol));
   index_t checked = 0;
   for (const auto& [name, p] : fec::nn::named_parameters<float>(net)) {
     ASSERT_TRUE(p.grad().defined()) << name;
-    EXPECT_TRUE(allclose(p.grad(), fixture_entry(f, c + "/grad/" + name), rtol, atol)) << name;
+    Tensor<float> expected = fixture_entry(f, c + "/grad/" + name).clone();
+    for (index_t i = 0; i < expected.numel(); ++i) expected.data()[i] *= float(copies);
+    EXPECT_TRUE(allclose(p.grad(), expected, rtol, atol * double(copies))) << name;
     ++checked;
   }
+  // Entries per case: 7 (x, t, context, output, grad_output, grad_x, grad_context) plus a
+  // state and a gradient entry per parameter.
   EXPECT_EQ(checked * 2 + 7, static_cast<index_t>(std::count_if(f.begin(), f.end(), [&](const auto& e) {
               return e.first.rfind(c + "/", 0) == 0;
             })));
 }
 
-TEST(FlowUNet, MatchesTorchLinearResampleLength1) { check_parity("linear1"); }
-TEST(FlowUNet, MatchesTorchConvResampleLength8) { check_parity("conv8"); }
+TEST(FlowUNet, MatchesTorchLinearResampleLength1) {
+  check_parity("linear1", 1);
+  check_parity("linear1", 6);
+}
+TEST(FlowUNet, MatchesTorchConvResampleLength8) {
+  check_parity("conv8", 1);
+  check_parity("conv8", 6);
+}
 
 TEST(FlowUNet, ReturnsTheShapeOfX) {
   fec::Generator gen(1);

@@ -72,6 +72,27 @@ struct FlowVelocityUNet1DOptions {
 
 namespace detail {
 
+/// Batches from which same_conv1d takes the Linear form at length 1. Below it, copying the
+/// centre taps out of the weight costs more than the conv's k-fold multiply-adds: measured at
+/// SFP's setting (benchmarks/policy/flow_unet_bench.cpp), a batch-1 query took 571 us in the
+/// Linear form against 284 us as a conv, and a batch-256 training step 54 ms against 200 ms.
+/// 16 lies between the two measured batches; the crossover itself was not measured.
+inline constexpr index_t kSameConvLinearMinBatch = 16;
+
+/// A stride-1 Conv1d with padding k / 2 (every conv of the U-Net but the resampling ones).
+/// At length 1 every tap but the centre one sees only zero padding, so the conv is exactly
+/// a Linear through the centre tap; computed so for batches of kSameConvLinearMinBatch or
+/// more (the other taps get zero gradient, as from the full conv).
+template <std::floating_point T>
+Var<T> same_conv1d(const nn::Conv1d<T>& conv, const Var<T>& x) {
+  if (x.size(2) != 1 || x.size(0) < kSameConvLinearMinBatch) return conv(x);
+  const index_t n = x.size(0), out = conv.options().out;
+  const Var<T> w = select(conv.weight().var(), 2, conv.options().kernel[0] / 2);  // [out, in]
+  const Var<T> x2 = reshape(x, {n, x.size(1)});
+  const Var<T> y = conv.bias().defined() ? linear(x2, w, &conv.bias().var()) : linear(x2, w);
+  return reshape(y, {n, out, 1});
+}
+
 /// ConditionalResidualBlock1D; `mish_cond` is mish(cond), computed once per forward for all
 /// blocks (the reference applies the Mish inside every block: the same values).
 template <std::floating_point T>
@@ -91,10 +112,10 @@ class UNetResidualBlock1D : public nn::Module {
 
   Var<T> forward(const Var<T>& x, const Var<T>& mish_cond) const {
     const Var<T> gb = film_(mish_cond);
-    Var<T> h = mish(norm1_(conv1_(x)));
+    Var<T> h = mish(norm1_(same_conv1d(conv1_, x)));
     h = film(h, slice(gb, 1, 0, out_), slice(gb, 1, out_, 2 * out_));
-    h = mish(norm2_(conv2_(h)));
-    return h + (has_residual_ ? residual_(x) : x);
+    h = mish(norm2_(same_conv1d(conv2_, h)));
+    return h + (has_residual_ ? same_conv1d(residual_, x) : x);
   }
 
   void visit(nn::Visitor<T>& v) {
@@ -261,7 +282,7 @@ class FlowVelocityUNet1D : public nn::Module {
       skips.pop_back();
       h = lv.resample.forward(lv.block1.forward(lv.block0.forward(h, mc), mc));
     }
-    h = out_(mish(final_norm_(final_conv_(h))));
+    h = detail::same_conv1d(out_, mish(final_norm_(detail::same_conv1d(final_conv_, h))));
     const Var<T> v = transpose(h, 1, 2);  // [N, L, dim]
     return flat ? reshape(v, {n, o_.dim}) : v;
   }
