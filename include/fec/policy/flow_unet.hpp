@@ -27,6 +27,8 @@
 //           horizon of one point needs, since conv resampling cannot halve a length of 1.
 // One difference from the reference code: its final Conv1dBlock keeps GroupNorm's default
 // of 8 groups whatever n_groups is; here every GroupNorm uses `groups` (the same at 8).
+// Speed: at length 1 (and batches of 16 or more) the stride-1 convs run as a Linear through
+// their centre tap, the only one that meets data (detail::same_conv1d); same values.
 //
 // State names (l a level, b in {0, 1} a block of that level, m in {0, 1} a mid block):
 //   time.fc1.*, time.fc2.*                             the time encoder's two Linears
