@@ -309,6 +309,25 @@ TEST(SfpTrainer, StreamedActionsFollowTheDemonstrationsDeterministically) {
   EXPECT_EQ(run.stream_error, run2.stream_error);
 }
 
+TEST(SfpTrainer, TheUNetVelocityNetworkIsSelectedByConfigurationAndLearnsToo) {
+  auto o = tiny_options();
+  o.velocity_net = fec::policy::SfpVelocityNet::unet;
+  o.unet_down_dims = {16, 32};
+  o.unet_groups = 4;
+  Policy p = tiny_policy(4, o);
+  const auto sd = fec::nn::state_dict<float>(p);
+  EXPECT_EQ(sd.count("velocity.layers.0.linear.weight"), 0u);  // the MLP's
+  EXPECT_EQ(sd.count("velocity.final.conv.weight"), 1u);  // the U-Net's
+  std::size_t unet_entries = 0;
+  for (const auto& [name, t] : sd) unet_entries += name.rfind("velocity.", 0) == 0;
+  EXPECT_GT(unet_entries, 20u);
+  const ToyRun run = train_ramps(p, 11, 300);
+  std::printf("SFP toy with the U-Net: validation loss %.4f (epoch 1: %.4f), streamed arm error %.4f\n",
+              run.result.best_val_loss, run.result.history.front().val_loss, run.stream_error);
+  EXPECT_LT(run.stream_error, 0.1);
+  EXPECT_LE(run.gripper_errors, 2);
+}
+
 TEST(SfpTrainer, KeepsTheAveragedWeightsAndWritesThem) {
   Policy p = tiny_policy(4);
   fec::policy::BCDataset<float> data(p);

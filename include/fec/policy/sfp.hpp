@@ -3,7 +3,9 @@
 // "Streaming Flow Policy baseline").
 //
 //   context = ObservationEncoder(frames, proprioception, g, task)        (shared with BC)
-//   v_theta(a, lambda | context)  velocity of the z-scored arm action a    (FlowVelocityMLP)
+//   v_theta(a, lambda | context)  velocity of the z-scored arm action a    (FlowVelocityMLP, or
+//                                 FlowVelocityUNet1D at length 1 with linear resampling as the
+//                                 SFP authors use it: SfpPolicyOptions::velocity_net)
 //   gripper logits [N, H - 1] = MLP(context)                             (a separate head)
 //
 // A chunk is H points sigma_0 .. sigma_{H-1} of the z-scored arm at times i / (H - 1), the
@@ -31,10 +33,14 @@
 #include "fec/policy/action_scaler.hpp"
 #include "fec/policy/flow_matching.hpp"
 #include "fec/policy/flow_stream.hpp"
+#include "fec/policy/flow_unet.hpp"
 #include "fec/policy/flow_velocity.hpp"
 #include "fec/policy/observation_encoder.hpp"
 
 namespace fec::policy {
+
+/// Which network v_theta is (flow_velocity.hpp, flow_unet.hpp).
+enum class SfpVelocityNet { mlp, unet };
 
 struct SfpPolicyOptions {
   // What it sees: the same fields as BCPolicyOptions (ObservationEncoderOptions::of reads them).
@@ -51,7 +57,11 @@ struct SfpPolicyOptions {
   index_t execute = 4;     ///< actions executed from a chunk before re-planning (1 .. H - 1)
   index_t arm_dim = 6;     ///< z-scored arm values per action; one gripper value follows
   SfpFlowOptions flow{};   ///< sigma0, k (the paper's authors' 0.4, 10)
-  std::vector<index_t> velocity_hidden{256, 256, 256};  ///< FlowVelocityMLP widths
+  SfpVelocityNet velocity_net = SfpVelocityNet::mlp;
+  std::vector<index_t> velocity_hidden{256, 256, 256};  ///< mlp: FlowVelocityMLP widths
+  std::vector<index_t> unet_down_dims{64, 128};         ///< unet: channels per level
+  index_t unet_kernel_size = 5;                         ///< unet: odd conv kernel
+  index_t unet_groups = 8;                              ///< unet: GroupNorm groups
   index_t time_dim = 32;        ///< sinusoidal embedding of lambda
   double time_scale = 100.0;    ///< lambda in [0, 1] is scaled by this before the sinusoid
   std::vector<index_t> gripper_hidden{256};  ///< the gripper head's hidden widths (ReLU)
@@ -106,12 +116,25 @@ class SfpPolicy : public nn::Module {
     for (index_t w : opt.gripper_hidden)
       FEC_CHECK(w >= 1, ValueError, call, ": gripper_hidden widths must be >= 1, got ", w);
     obs_ = ObservationEncoder<T>(encoder_.embedding_dim(), ObservationEncoderOptions::of(opt), gen, "SfpPolicy");
-    velocity_ = FlowVelocityMLP<T>({.dim = opt.arm_dim,
-                                    .context_dim = obs_.context_dim(),
-                                    .hidden = opt.velocity_hidden,
-                                    .time_dim = opt.time_dim,
-                                    .time_scale = opt.time_scale},
-                                   gen);
+    if (opt.velocity_net == SfpVelocityNet::mlp) {
+      mlp_ = FlowVelocityMLP<T>({.dim = opt.arm_dim,
+                                 .context_dim = obs_.context_dim(),
+                                 .hidden = opt.velocity_hidden,
+                                 .time_dim = opt.time_dim,
+                                 .time_scale = opt.time_scale},
+                                gen);
+    } else {
+      unet_ = FlowVelocityUNet1D<T>({.dim = opt.arm_dim,
+                                     .length = 1,
+                                     .context_dim = obs_.context_dim(),
+                                     .down_dims = opt.unet_down_dims,
+                                     .kernel_size = opt.unet_kernel_size,
+                                     .groups = opt.unet_groups,
+                                     .time_dim = opt.time_dim,
+                                     .time_scale = opt.time_scale,
+                                     .resample = FlowUNetResample::linear},
+                                    gen);
+    }
     index_t in = obs_.context_dim();
     for (index_t w : opt.gripper_hidden) {
       gripper_.emplace_back(nn::LinearOptions{.in = in, .out = w}, gen);
@@ -144,7 +167,8 @@ class SfpPolicy : public nn::Module {
   Var<T> context(const BCInput<T>& in) const { return obs_.forward(in); }
   /// v_theta(a, lambda | context): a [N, arm_dim] z-scored, lambda [N, 1] -> [N, arm_dim].
   Var<T> velocity(const Var<T>& a, const Tensor<T>& lambda, const Var<T>& context) const {
-    return velocity_.forward(a, lambda, context);
+    return options_.velocity_net == SfpVelocityNet::mlp ? mlp_.forward(a, lambda, context)
+                                                         : unet_.forward(a, lambda, context);
   }
   /// Gripper logits [N, H - 1] of the chunk's actions (> 0: open).
   Var<T> gripper_logits(const Var<T>& context) const {
@@ -256,7 +280,7 @@ class SfpPolicy : public nn::Module {
     auto v = [this](std::span<const T> x, double t, std::span<T> out) {
       std::copy(x.begin(), x.end(), x1_.data());
       t1_.data()[0] = static_cast<T>(t);
-      const Tensor<T> r = velocity_.forward(Var<T>(x1_), t1_, Var<T>(ctx_)).value();
+      const Tensor<T> r = velocity(Var<T>(x1_), t1_, Var<T>(ctx_)).value();
       std::copy_n(r.data(), out.size(), out.data());
     };
     stream_.next(v, std::span<T>(last_z_));
@@ -268,7 +292,8 @@ class SfpPolicy : public nn::Module {
   void visit(nn::Visitor<T>& v) {
     v.module("encoder", encoder_);
     obs_.visit(v);  // future, obs_in, obs_norm, task
-    v.module("velocity", velocity_);
+    if (options_.velocity_net == SfpVelocityNet::mlp) v.module("velocity", mlp_);
+    else v.module("velocity", unet_);
     for (std::size_t i = 0; i < gripper_.size(); ++i) v.module("gripper." + std::to_string(i), gripper_[i]);
     scaler_.visit(v);  // action_mean, action_std
   }
@@ -296,7 +321,8 @@ class SfpPolicy : public nn::Module {
   Options options_;
   Encoder encoder_;
   ObservationEncoder<T> obs_;
-  FlowVelocityMLP<T> velocity_;
+  FlowVelocityMLP<T> mlp_;       // the one velocity_net names is built
+  FlowVelocityUNet1D<T> unet_;
   std::vector<nn::Linear<T>> gripper_;
   ActionScaler<T> scaler_;
   // Streaming state (not part of the state dict).
