@@ -83,6 +83,34 @@ TEST(ClipGradNorm, TotalDoesNotDependOnTheThreadCount) {
   EXPECT_NEAR(totals[0], std::sqrt(300000.0), 0.01 * std::sqrt(300000.0));
 }
 
+TEST(ClipGradNorm, LongGradientsMatchASequentialSum) {
+  // 2 blocks of 2^14 plus a tail of 5 (not a multiple of the 8 partial sums): every element,
+  // the tail's included, must count. A lost element of the tail (values ~ N(0, 1)) moves the
+  // L1 norm by ~1e-5 relative and the L2 norm by ~1e-5 too, far above the 1e-12 allowed.
+  fec::Generator gen(3);
+  const fec::index_t n = 2 * (fec::index_t{1} << 14) + 5;
+  const Tensor<float> g = fec::randn<float>({n}, gen);
+  long double l1 = 0, l2 = 0, l3 = 0;
+  for (fec::index_t i = 0; i < n; ++i) {
+    const long double a = std::abs(static_cast<long double>(g[i]));
+    l1 += a;
+    l2 += a * a;
+    l3 += a * a * a;
+  }
+  const struct {
+    double p;
+    long double expect;
+  } cases[] = {{1.0, l1}, {2.0, std::sqrt(l2)}, {3.0, std::cbrt(l3)}};
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.p);
+    Var<float> p = fec::param(Tensor<float>::zeros({n}));
+    p.mutable_grad() = g.clone();
+    const double total = clip_grad_norm_<float>({p}, 1e30, c.p);  // no clipping: only the norm
+    EXPECT_NEAR(total, static_cast<double>(c.expect), 1e-6 * static_cast<double>(c.expect));
+    EXPECT_NEAR(fec::optim::detail::norm_of(g, c.p), static_cast<double>(c.expect), 1e-12 * static_cast<double>(c.expect));
+  }
+}
+
 TEST(ClipGradNorm, NonFiniteNormsAndBadArguments) {
   Var<float> a = fec::param(Tensor<float>::zeros({2}));
   a.mutable_grad() = Tensor<float>::from({2}, {std::numeric_limits<float>::infinity(), 1.0f});

@@ -24,6 +24,21 @@ namespace fec::optim {
 
 namespace detail {
 
+/// sum of f(x_i) over x_i in [lo, hi), in double: element i goes to partial sum i % 8 (lo a
+/// multiple of 8), and the 8 partial sums are added in a fixed order. Eight independent chains
+/// instead of one let the adds pipeline and vectorise (one chain waits out the add latency at
+/// every element); the order depends only on lo and hi, never on the thread count.
+template <std::floating_point T, class F>
+double lane_sum(const T* d, index_t lo, index_t hi, F f) {
+  constexpr index_t lanes = 8;
+  double acc[lanes] = {};
+  index_t i = lo;
+  for (; i + lanes <= hi; i += lanes)
+    for (index_t l = 0; l < lanes; ++l) acc[l] += f(static_cast<double>(d[i + l]));
+  for (index_t l = 0; i < hi; ++i, ++l) acc[l] += f(static_cast<double>(d[i]));
+  return ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+}
+
 /// sum |x|^p over x (p finite), in double, over fixed-size blocks summed in order.
 template <std::floating_point T>
 double sum_abs_pow(const Tensor<T>& x, double p) {
@@ -33,13 +48,14 @@ double sum_abs_pow(const Tensor<T>& x, double p) {
   const T* d = x.data();
   parallel_for(0, blocks, 4, [&](index_t lo, index_t hi) {
     for (index_t b = lo; b < hi; ++b) {
-      double s = 0;
-      const index_t end = std::min(n, (b + 1) * block);
-      for (index_t i = b * block; i < end; ++i) {
-        const double a = std::abs(static_cast<double>(d[i]));
-        s += p == 2 ? a * a : p == 1 ? a : std::pow(a, p);
+      const index_t start = b * block, end = std::min(n, (b + 1) * block);
+      if (p == 2) {
+        partial[b] = lane_sum(d, start, end, [](double a) { return a * a; });
+      } else if (p == 1) {
+        partial[b] = lane_sum(d, start, end, [](double a) { return std::abs(a); });
+      } else {
+        partial[b] = lane_sum(d, start, end, [p](double a) { return std::pow(std::abs(a), p); });
       }
-      partial[b] = s;
     }
   });
   double s = 0;
