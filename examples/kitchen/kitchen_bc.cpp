@@ -15,6 +15,7 @@
 //                  [--dataset DIR] [--no-future-model] [--quiet]
 //                  [--controller bc|sfp] [--sfp-preset fec|authors] [--lr LR] [--load WEIGHTS]
 //                  [--execute N] [--integrator euler|heun|rk4] [--steps-per-point N]
+//                  [--chunk-space action|displacement]
 // SFP trains with the paper's authors' values (sfp_fec_train_options: AdamW lr 5e-5, batch 64)
 // unless --lr is given, keeps an exponential moving average of its weights for evaluation, and
 // is evaluated by streaming (kitchen/sfp.hpp).
@@ -51,6 +52,7 @@ struct Args {
   std::string load;  // evaluate these weights instead of training
   int execute = 0;   // SFP: actions per chunk (0: the preset's)
   std::string integrator = "euler";
+  std::string chunk_space = "action";
   int steps_per_point = 1;
   std::uint64_t seed = 0;
   bool no_future_model = false, quiet = false;
@@ -146,6 +148,7 @@ int run(Policy& policy, const Args& args, const std::vector<fec::kitchen::TaskId
     results["execute"] = policy.options().execute;
     results["integrator"] = args.integrator;
     results["steps_per_point"] = args.steps_per_point;
+    results["chunk_space"] = args.chunk_space;
   }
   results["epochs"] = tr.history.size();
   results["best_epoch"] = tr.best_epoch;
@@ -178,6 +181,9 @@ int main(int argc, char** argv) {
   app.add_option("--execute", args.execute, "SFP: actions executed per chunk before re-planning (default: the preset's)")
       ->check(CLI::Range(1, 1000));
   app.add_option("--integrator", args.integrator, "SFP: euler, heun or rk4")->check(CLI::IsMember({"euler", "heun", "rk4"}));
+  app.add_option("--chunk-space", args.chunk_space,
+                 "SFP: action (flow over the action chunk) or displacement (over where the actions take the arm)")
+      ->check(CLI::IsMember({"action", "displacement"}));
   app.add_option("--steps-per-point", args.steps_per_point, "SFP: integration steps per chunk point")
       ->check(CLI::Range(1, 1000));
   app.add_flag("--no-future-model", args.no_future_model, "train a NoFuture model (no g input) instead");
@@ -204,15 +210,18 @@ int main(int argc, char** argv) {
           },
           [&](const auto&... a) { return kitchen::evaluate_bc(policy, a...); });
     }
-    const auto preset = args.sfp_preset == "fec" ? fec::policy::sfp_fec_options() : fec::policy::sfp_authors_options();
+    auto preset = args.sfp_preset == "fec" ? fec::policy::sfp_fec_options() : fec::policy::sfp_authors_options();
+    preset.chunk_space = args.chunk_space == "displacement" ? fec::policy::SfpChunkSpace::displacement
+                                                            : fec::policy::SfpChunkSpace::action;
     kitchen::KitchenSfpPolicy policy = kitchen::make_kitchen_sfp_policy(n_tasks, !args.no_future_model, args.seed, preset);
     const auto method = args.integrator == "heun"  ? fec::policy::FlowIntegrator::heun
                         : args.integrator == "rk4" ? fec::policy::FlowIntegrator::rk4
                                                    : fec::policy::FlowIntegrator::euler;
     policy.set_streaming(args.execute > 0 ? args.execute : preset.execute, method, args.steps_per_point);
-    std::printf("fec kitchen SFP: sigma0 %.2f, k %.1f, chunk %ld executing %ld, %s x %d per point\n", preset.flow.sigma0,
-                preset.flow.k, static_cast<long>(preset.chunk), static_cast<long>(policy.options().execute),
-                args.integrator.c_str(), args.steps_per_point);
+    std::printf("fec kitchen SFP: sigma0 %.2f, k %.1f, chunk %ld executing %ld, %s x %d per point, %s chunks\n",
+                preset.flow.sigma0, preset.flow.k, static_cast<long>(preset.chunk),
+                static_cast<long>(policy.options().execute), args.integrator.c_str(), args.steps_per_point,
+                args.chunk_space.c_str());
     return run(
         policy, args, tasks,
         [&](const fec::policy::BCDataset<float>& data) {

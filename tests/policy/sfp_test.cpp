@@ -137,6 +137,21 @@ TEST(SfpPolicy, ShapesNamesAndChunkTargets) {
   EXPECT_EQ(grip.at({0, 2}), 1.0f);
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { p.chunk_targets(prev, Tensor<float>::zeros({1, 2, 3})); },
                                            {"chunk_targets()", "[N, >= 3, 3]", "[1, 2, 3]"}));
+
+  // Displacement chunks: sigma_0 = 0, sigma_i = sum of a_j / std for j < i (not centred).
+  auto o = tiny_options();
+  o.chunk_space = fec::policy::SfpChunkSpace::displacement;
+  Policy d = tiny_policy(0, o);
+  d.set_action_statistics(mean, std);
+  const auto [dc, dg] = d.chunk_targets(prev, acts);
+  float sum0 = 0, sum1 = 0;
+  for (index_t i = 0; i < 4; ++i) {
+    EXPECT_FLOAT_EQ(dc.at({0, i, 0}), sum0);
+    EXPECT_FLOAT_EQ(dc.at({0, i, 1}), sum1);
+    sum0 += acts.at({0, i, 0}) / 2.0f;
+    sum1 += acts.at({0, i, 1}) / 0.5f;
+  }
+  for (index_t i = 0; i < 3; ++i) EXPECT_EQ(dg.at({0, i}), grip.at({0, i}));
 }
 
 TEST(SfpPolicy, LossTrainsEverythingButTheFrozenEncoder) {
@@ -220,6 +235,28 @@ TEST(SfpPolicy, StreamsReplansAndStartsFromTheLastAction) {
     const std::vector<float> av(a.begin(), a.end());
     const auto b = r.next_action(in, g2);
     EXPECT_EQ(av, std::vector<float>(b.begin(), b.end()));
+  }
+}
+
+TEST(SfpPolicy, DisplacementStreamsTheStepsBetweenPoints) {
+  // With a zero velocity field the flow stays at its start, 0 + N(0, sigma0^2): the first
+  // action of each chunk is that start noise (times std), the others zero.
+  auto o = tiny_options();
+  o.chunk_space = fec::policy::SfpChunkSpace::displacement;
+  o.flow.sigma0 = 1e-3;
+  Policy p = tiny_policy(0, o);
+  for (auto& [name, v] : fec::nn::named_parameters<float>(p))
+    if (name.rfind("velocity.out.", 0) == 0) v.mutable_value().fill_(0.0f);
+  const float mean[2] = {5.0f, 5.0f}, std[2] = {1.0f, 1.0f};  // the mean plays no part
+  p.set_action_statistics(mean, std);
+  fec::Generator gen(4);
+  const auto in = tiny_input(p, 1, gen);
+  p.reset_stream();
+  for (int i = 0; i < 6; ++i) {
+    const bool first = p.replans();
+    const auto a = p.next_action(in, gen);
+    EXPECT_LT(std::abs(a[0]), first ? 5e-3f : 1e-6f) << i;
+    EXPECT_LT(std::abs(a[1]), first ? 5e-3f : 1e-6f) << i;
   }
 }
 
@@ -307,6 +344,17 @@ TEST(SfpTrainer, StreamedActionsFollowTheDemonstrationsDeterministically) {
     EXPECT_EQ(r.history[i].val_loss, run2.result.history[i].val_loss);
   }
   EXPECT_EQ(run.stream_error, run2.stream_error);
+}
+
+TEST(SfpTrainer, DisplacementChunksLearnTheDemonstrationsToo) {
+  auto o = tiny_options();
+  o.chunk_space = fec::policy::SfpChunkSpace::displacement;
+  Policy p = tiny_policy(4, o);
+  const ToyRun run = train_ramps(p, 11, 150);
+  std::printf("SFP toy in displacement space: validation loss %.4f (epoch 1: %.4f), streamed arm error %.4f\n",
+              run.result.best_val_loss, run.result.history.front().val_loss, run.stream_error);
+  EXPECT_LT(run.stream_error, 0.1);
+  EXPECT_LE(run.gripper_errors, 2);
 }
 
 TEST(SfpTrainer, TheUNetVelocityNetworkIsSelectedByConfigurationAndLearnsToo) {

@@ -103,6 +103,7 @@ inline KitchenBCPolicy make_kitchen_bc_policy(index_t num_tasks, bool use_future
 struct BCEpisodeResult {
   bool success = false;
   bool invalid = false;
+  bool diverged = false;  ///< SFP: the flow produced a non-finite action (the episode ends, failed)
   int steps = 0;
 };
 

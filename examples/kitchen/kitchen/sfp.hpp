@@ -6,6 +6,8 @@
 // one action per control step and re-plans from the newest observation after `execute`
 // actions, each chunk starting from the last executed action plus N(0, sigma0^2). The start
 // noise is drawn from a Generator seeded by the episode's seed, so an episode replays exactly.
+// A flow that diverges (a non-finite streamed point) ends its episode as a failure, flagged
+// `diverged`, instead of stopping the evaluation.
 #pragma once
 
 #include <cstdint>
@@ -54,7 +56,13 @@ BCEpisodeResult run_sfp_episode(Policy& policy, TaskId task, index_t task_id, st
   Generator gen(seed);
   BCEpisodeResult result;
   while (true) {
-    const auto a = policy.next_action(observer.input(env.steps()), gen);
+    std::span<const float> a;
+    try {
+      a = policy.next_action(observer.input(env.steps()), gen);
+    } catch (const ValueError&) {  // a diverging flow (FlowStream refuses a non-finite point)
+      result.diverged = true;
+      return result;
+    }
     double action[kActionDim];
     for (index_t j = 0; j < kActionDim; ++j) action[j] = a[j];
     const auto& r = env.step(action);

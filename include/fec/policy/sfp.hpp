@@ -8,16 +8,25 @@
 //                                 SFP authors use it: SfpPolicyOptions::velocity_net)
 //   gripper logits [N, H - 1] = MLP(context)                             (a separate head)
 //
-// A chunk is H points sigma_0 .. sigma_{H-1} of the z-scored arm at times i / (H - 1), the
-// first being where the flow starts: at step t of a demonstration the chunk is
-//   sigma_0 = a_{t-1} (the rest action, all zeros, at t = 0),  sigma_i = a_{t+i-1},
-// as the SFP authors' chunks start at the robot's current command. Training (loss()) is the
-// stabilised conditional flow-matching loss of policy/flow_matching.hpp on random (lambda, eps)
-// plus BCE on the gripper of the H - 1 actions. Control (next_action()) streams: at a re-plan
-// it computes the context once, draws x(0) = the last executed arm action (or the rest action)
-// + N(0, sigma0^2) and then integrates one chunk point per call, handing each action out as
-// soon as it exists; after `execute` actions it re-plans from the newest observation. Under
-// NoGradGuard a control step allocates nothing once warm (tests/alloc/alloc_test.cpp).
+// A chunk is H points sigma_0 .. sigma_{H-1} at times i / (H - 1), the first being where the
+// flow starts. What the points are is `chunk_space`:
+//   action        the z-scored arm actions themselves (the paper's "action chunk"): at step t
+//                 sigma_0 = a_{t-1} (the rest action, all zeros, at t = 0), sigma_i = a_{t+i-1};
+//                 the flow starts at the last executed action, and each streamed point is the
+//                 action executed.
+//   displacement  where the arm actions take the robot, for delta-action robots such as the
+//                 kitchen's and CALVIN's: sigma_0 = 0 (the current pose), sigma_i = sum of
+//                 a_{t+j} / std for j < i (scaled by the arm's std, not centred); the flow starts
+//                 at the current pose and the action executed is the step between two streamed
+//                 points, x_i - x_{i-1} (x_0 = the pose, not the noisy start). This is SFP's own
+//                 setting, a flow over configurations whose start is the current one.
+// Training (loss()) is the stabilised conditional flow-matching loss of
+// policy/flow_matching.hpp on random (lambda, eps) plus BCE on the gripper of the H - 1
+// actions. Control (next_action()) streams: at a re-plan it computes the context once, draws
+// x(0) = the chunk's start + N(0, sigma0^2) and then integrates one chunk point per call,
+// handing each action out as soon as it exists; after `execute` actions it re-plans from the
+// newest observation. Under NoGradGuard a control step allocates nothing once warm
+// (tests/alloc/alloc_test.cpp).
 #pragma once
 
 #include <algorithm>
@@ -42,6 +51,9 @@ namespace fec::policy {
 /// Which network v_theta is (flow_velocity.hpp, flow_unet.hpp).
 enum class SfpVelocityNet { mlp, unet };
 
+/// What a chunk's points are (see the file comment).
+enum class SfpChunkSpace { action, displacement };
+
 struct SfpPolicyOptions {
   // What it sees: the same fields as BCPolicyOptions (ObservationEncoderOptions::of reads them).
   index_t history = 4;
@@ -56,6 +68,7 @@ struct SfpPolicyOptions {
   index_t chunk = 8;       ///< H: points of a chunk, its start included (H - 1 actions streamed)
   index_t execute = 4;     ///< actions executed from a chunk before re-planning (1 .. H - 1)
   index_t arm_dim = 6;     ///< z-scored arm values per action; one gripper value follows
+  SfpChunkSpace chunk_space = SfpChunkSpace::action;
   SfpFlowOptions flow{};   ///< sigma0, k (the paper's authors' 0.4, 10)
   SfpVelocityNet velocity_net = SfpVelocityNet::mlp;
   std::vector<index_t> velocity_hidden{256, 256, 256};  ///< mlp: FlowVelocityMLP widths
@@ -181,7 +194,7 @@ class SfpPolicy : public nn::Module {
   const Tensor<T>& action_mean() const { return scaler_.mean(); }
   const Tensor<T>& action_std() const { return scaler_.std(); }
 
-  /// The z-scored flow chunks [N, H, arm_dim] and gripper targets [N, H - 1] of a batch:
+  /// The flow chunks [N, H, arm_dim] (in `chunk_space`) and gripper targets [N, H - 1] of a batch:
   /// `previous` [N, arm_dim + 1] (a_{t-1}) and `actions` [N, >= H - 1, arm_dim + 1] (a_t ..).
   std::pair<Tensor<T>, Tensor<T>> chunk_targets(const Tensor<T>& previous, const Tensor<T>& actions) const {
     constexpr const char* call = "SfpPolicy::chunk_targets()";
@@ -194,10 +207,19 @@ class SfpPolicy : public nn::Module {
               ": expected previous actions [", n, ", ", a + 1, "], got ",
               previous.defined() ? to_string(previous.shape()) : std::string("none"));
     Tensor<T> chunks = Tensor<T>::empty({n, h, a}), grip = Tensor<T>::empty({n, h - 1});
+    const T* sd = scaler_.std().data();
     for (index_t r = 0; r < n; ++r) {
       T* c = chunks.data() + r * h * a;
-      scaler_.normalize_into(previous.data() + r * (a + 1), 1, c, nullptr);
-      scaler_.normalize_into(actions.data() + r * stored * (a + 1), h - 1, c + a, grip.data() + r * (h - 1));
+      const T* act = actions.data() + r * stored * (a + 1);
+      if (options_.chunk_space == SfpChunkSpace::action) {
+        scaler_.normalize_into(previous.data() + r * (a + 1), 1, c, nullptr);
+        scaler_.normalize_into(act, h - 1, c + a, grip.data() + r * (h - 1));
+      } else {
+        std::fill_n(c, a, T(0));
+        for (index_t i = 1; i < h; ++i)
+          for (index_t j = 0; j < a; ++j) c[i * a + j] = c[(i - 1) * a + j] + act[(i - 1) * (a + 1) + j] / sd[j];
+        for (index_t i = 0; i + 1 < h; ++i) grip.data()[r * (h - 1) + i] = act[i * (a + 1) + a] >= 0 ? T(1) : T(0);
+      }
     }
     return {std::move(chunks), std::move(grip)};
   }
@@ -271,8 +293,11 @@ class SfpPolicy : public nn::Module {
       const Var<T> ctx = context(in);
       ctx_.copy_(ctx.value());
       grip_.copy_(gripper_logits(Var<T>(ctx_)).value());
-      for (index_t j = 0; j < a; ++j)
-        start_[j] = static_cast<T>(last_z_[j] + options_.flow.sigma0 * gen.normal());
+      const bool from_action = options_.chunk_space == SfpChunkSpace::action;
+      for (index_t j = 0; j < a; ++j) {
+        if (!from_action) point_[j] = T(0);  // the current pose
+        start_[j] = static_cast<T>((from_action ? last_z_[j] : T(0)) + options_.flow.sigma0 * gen.normal());
+      }
       stream_.begin(start_);
       executed_ = 0;
       planned_ = true;
@@ -283,8 +308,20 @@ class SfpPolicy : public nn::Module {
       const Tensor<T> r = velocity(Var<T>(x1_), t1_, Var<T>(ctx_)).value();
       std::copy_n(r.data(), out.size(), out.data());
     };
-    stream_.next(v, std::span<T>(last_z_));
-    scaler_.raw_into(last_z_.data(), grip_.data() + (stream_.position() - 1), 1, last_.data());
+    const T* grip = grip_.data() + stream_.position();  // the logit of the point about to be streamed
+    if (options_.chunk_space == SfpChunkSpace::action) {
+      stream_.next(v, std::span<T>(last_z_));
+      scaler_.raw_into(last_z_.data(), grip, 1, last_.data());
+    } else {
+      stream_.next(v, std::span<T>(start_));  // start_ now holds the new point
+      const T* sd = scaler_.std().data();
+      for (index_t j = 0; j < a; ++j) {
+        last_[j] = (start_[j] - point_[j]) * sd[j];
+        point_[j] = start_[j];
+      }
+      last_[a] = *grip >= 0 ? T(1) : T(-1);
+      scaler_.normalize_into(last_.data(), 1, last_z_.data(), nullptr);
+    }
     ++executed_;
     return last_;
   }
@@ -312,6 +349,7 @@ class SfpPolicy : public nn::Module {
     last_.assign(static_cast<std::size_t>(a + 1), T(0));
     last_z_.assign(static_cast<std::size_t>(a), T(0));
     start_.assign(static_cast<std::size_t>(a), T(0));
+    point_.assign(static_cast<std::size_t>(a), T(0));
     ctx_ = Tensor<T>::zeros({1, obs_.context_dim()});
     grip_ = Tensor<T>::zeros({1, options_.chunk - 1});
     x1_ = Tensor<T>::zeros({1, a});
@@ -328,6 +366,7 @@ class SfpPolicy : public nn::Module {
   // Streaming state (not part of the state dict).
   FlowStream<T> stream_{FlowStreamOptions{}};
   std::vector<T> last_, last_z_, start_;  // last action raw and z-scored; the chunk's start
+  std::vector<T> point_;                  // displacement: the last streamed point (0 at a re-plan)
   Tensor<T> ctx_, grip_, x1_, t1_;
   index_t executed_ = 0;
   bool planned_ = false;
