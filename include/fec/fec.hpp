@@ -11,3 +11,4 @@
 #include "fec/grounding.hpp"
 #include "fec/rl.hpp"
 #include "fec/policy.hpp"
+#include "fec/diffusion.hpp"

@@ -1,0 +1,7 @@
+// fec/diffusion.hpp: diffusion: noise schedules (betas, zero-terminal SNR, SNR shift, timestep
+// spacing, add_noise / velocity / x0 and eps conversions), DDIM and DDPM steps and
+// classifier-free guidance (docs/diffusion.md).
+#pragma once
+
+#include "fec/diffusion/schedule.hpp"
+#include "fec/diffusion/scheduler.hpp"
