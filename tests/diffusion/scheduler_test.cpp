@@ -234,6 +234,20 @@ TEST(DDPMScheduler, SameSeedReproducesBitwise) {
   EXPECT_FALSE(bitwise_equal(run(3), run(4)));
 }
 
+TEST(DDPMScheduler, FixedSmallLogIsTheSameStandardDeviation) {
+  // diffusers computes fixed_small_log's deviation as exp(0.5 log var): the same number as
+  // sqrt(var) up to rounding.
+  DDPMScheduler a, b({.variance_type = VarianceType::fixed_small_log});
+  a.set_timesteps(10);
+  b.set_timesteps(10);
+  Generator gen(13);
+  const Tensor<double> x = fec::randn<double>({6}, gen), out = fec::randn<double>({6}, gen), z = fec::randn<double>({6}, gen);
+  for (index_t t : a.timesteps()) {
+    const auto ra = a.step(out, t, x, z), rb = b.step(out, t, x, z);
+    EXPECT_TRUE(fec::testing::allclose(rb.prev_sample, ra.prev_sample, 1e-14)) << "t " << t;
+  }
+}
+
 TEST(DDPMScheduler, PreviousTimestepFollowsTheList) {
   DDPMScheduler s({.timestep_spacing = TimestepSpacing::trailing});
   EXPECT_EQ(s.previous_timestep(500), 499);  // before set_timesteps
@@ -269,6 +283,9 @@ TEST(DDIMScheduler, ClipSampleClampsThePredictedSample) {
 TEST(ClassifierFreeGuidance, CombinesAndRefusesScalesBelowOne) {
   const Tensor<float> u = Tensor<float>::from({2}, {1.0f, -2.0f}), c = Tensor<float>::from({2}, {3.0f, 0.0f});
   EXPECT_EQ(classifier_free_guidance(u, c, 1.0).to_vector(), c.to_vector());
+  // Scale 1 is the conditional output exactly, even where u + (c - u) would round away from c.
+  const Tensor<float> big = Tensor<float>::from({1}, {1e8f}), one = Tensor<float>::from({1}, {1.0f});
+  EXPECT_EQ(classifier_free_guidance(big, one, 1.0)[0], 1.0f);
   EXPECT_EQ(classifier_free_guidance(u, c, 2.5).to_vector(), (std::vector<float>{6.0f, 3.0f}));
   EXPECT_TRUE(throws_with<ValueError>([&] { classifier_free_guidance(u, c, 0.5); },
                                       {"classifier_free_guidance()", ">= 1, got 0.5"}));
@@ -291,7 +308,7 @@ TEST(Schedulers, RefusedInputNamesTheValuesAndLeavesTheGeneratorAlone) {
   EXPECT_TRUE(throws_with<ValueError>([&] { s.step(x, 900, x, 1.5, gen); }, {"eta must be in [0, 1], got 1.5"}));
   EXPECT_TRUE(throws_with<ShapeError>([&] { s.step(x, 900, x, 0.5, bad); }, {"variance_noise", "[3, 2]"}));
   DDPMScheduler d;
-  EXPECT_TRUE(throws_with<ValueError>([&] { d.step(x, 1000, x, gen); }, {"timestep 1000"}));
+  EXPECT_TRUE(throws_with<ValueError>([&] { d.step(x, 1000, x, gen); }, {"DDPMScheduler::step()", "timestep 1000"}));
   EXPECT_TRUE(throws_with<ShapeError>([&] { d.step(x, 10, bad, gen); }, {"DDPMScheduler::step()", "[3, 2]"}));
   d.set_timesteps(4);
   EXPECT_TRUE(throws_with<ValueError>([&] { d.step(x, 1, x, gen); }, {"timestep 1", "not one of the 4"}));

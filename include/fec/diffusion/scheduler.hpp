@@ -231,8 +231,9 @@ class DDPMScheduler {
 
   /// The next timestep of the list (DDPM's rule), -1 after the last; t - 1 before
   /// set_timesteps(). ValueError when t is not among the timesteps.
-  index_t previous_timestep(index_t t) const {
-    constexpr const char* call = "DDPMScheduler::previous_timestep()";
+  index_t previous_timestep(index_t t) const { return previous_timestep(t, "DDPMScheduler::previous_timestep()"); }
+  /// The same, with errors naming `call`.
+  index_t previous_timestep(index_t t, const char* call) const {
     schedule_.check_timestep(t, call);
     if (steps_ == 0) return t - 1;
     const auto it = std::find(timesteps_.begin(), timesteps_.end(), t);
@@ -259,7 +260,7 @@ class DDPMScheduler {
   StepOutput<T> step(const Tensor<T>& model_output, index_t t, const Tensor<T>& sample, Generator& gen) const {
     // Checked before drawing, so a bad call leaves gen as it was.
     detail::check_step_inputs("DDPMScheduler::step()", model_output, sample);
-    previous_timestep(t);
+    previous_timestep(t, "DDPMScheduler::step()");
     if (t > 0) {
       const Tensor<T> z = randn<T>(sample.shape(), gen);
       return step_impl(model_output, t, sample, &z);
@@ -291,7 +292,7 @@ class DDPMScheduler {
                           const Tensor<T>* z) const {
     constexpr const char* call = "DDPMScheduler::step()";
     detail::check_step_inputs(call, model_output, sample);
-    const index_t prev = previous_timestep(t);  // checks t
+    const index_t prev = previous_timestep(t, call);  // checks t
     const double a = schedule_.alphabar(t), ap = prev >= 0 ? schedule_.alphabar(prev) : 1.0;
     const double alpha = a / ap, beta = 1.0 - alpha;
     const std::span<const index_t> ts(&t, 1);
@@ -329,6 +330,8 @@ Tensor<T> classifier_free_guidance(const Tensor<T>& uncond, const Tensor<T>& con
   FEC_CHECK(uncond.shape() == cond.shape(), ShapeError, call,
             ": unconditional and conditional outputs must have the same shape, got ", to_string(uncond.shape()),
             " and ", to_string(cond.shape()));
+  // u + 1 (c - u) need not round back to c (u = 1e8, c = 1 in float gives 0), so scale 1 copies.
+  if (scale == 1) return cond.clone();
   Tensor<T> out = Tensor<T>::empty(cond.shape());
   const T s = static_cast<T>(scale);
   const T* u = uncond.data();
