@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "fec/core/random.hpp"
 #include "fec/diffusion/schedule.hpp"
 #include "support/expect_error.hpp"
 #include "support/fixtures.hpp"
