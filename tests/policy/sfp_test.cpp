@@ -376,6 +376,33 @@ TEST(SfpTrainer, TheUNetVelocityNetworkIsSelectedByConfigurationAndLearnsToo) {
   EXPECT_LE(run.gripper_errors, 2);
 }
 
+TEST(SfpTrainer, ANonFiniteLossStopsOrIsSkippedAndCounted) {
+  // Task 1's embedding row is NaN: every batch holding a task-1 sample has a NaN loss.
+  auto poisoned = [] {
+    Policy p = tiny_policy(4);
+    for (auto& [name, v] : fec::nn::named_parameters<float>(p))
+      if (name == "task.weight") v.mutable_value().at({1, 0}) = std::nanf("");
+    return p;
+  };
+  Policy p = poisoned();
+  fec::policy::BCDataset<float> data(p);
+  for (int i = 0; i < 8; ++i) data.add(p, ramp_demo(6, i % 2 == 0 ? 0 : 3, 0.5f, i < 6 ? 0 : 1));
+  fec::policy::SfpTrainOptions o;
+  o.batch_size = 4;
+  o.epochs = 2;
+  o.patience = 0;
+  o.progress = false;
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { fec::policy::train_sfp(p, data, o); },
+                                           {"train_sfp(): epoch 1 step ", "the loss is nan", "skip_non_finite"}));
+  Policy q = poisoned();
+  o.skip_non_finite = true;
+  const auto r = fec::policy::train_sfp(q, data, o);
+  const long steps = 2 * static_cast<long>(data.samples(r.train_segments).size() / 4);
+  EXPECT_GT(r.skipped_batches, 0);
+  EXPECT_LT(r.skipped_batches, steps);
+  EXPECT_TRUE(std::isfinite(r.history[0].train_loss));
+}
+
 TEST(SfpTrainer, KeepsTheAveragedWeightsAndWritesThem) {
   Policy p = tiny_policy(4);
   fec::policy::BCDataset<float> data(p);
