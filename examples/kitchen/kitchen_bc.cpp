@@ -52,7 +52,7 @@ struct Args {
   std::string load;  // evaluate these weights instead of training
   int execute = 0;   // SFP: actions per chunk (0: the preset's)
   std::string integrator = "euler";
-  std::string chunk_space = "action";
+  std::string chunk_space = "displacement";
   int steps_per_point = 1;
   std::uint64_t seed = 0;
   bool no_future_model = false, quiet = false;
@@ -182,7 +182,8 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 1000));
   app.add_option("--integrator", args.integrator, "SFP: euler, heun or rk4")->check(CLI::IsMember({"euler", "heun", "rk4"}));
   app.add_option("--chunk-space", args.chunk_space,
-                 "SFP: action (flow over the action chunk) or displacement (over where the actions take the arm)")
+                 "SFP: displacement (the default: a flow over where the delta actions take the arm, from the current "
+                 "pose) or action (over the action chunk itself; fails on the kitchen's noisy expert, docs/policy.md)")
       ->check(CLI::IsMember({"action", "displacement"}));
   app.add_option("--steps-per-point", args.steps_per_point, "SFP: integration steps per chunk point")
       ->check(CLI::Range(1, 1000));
