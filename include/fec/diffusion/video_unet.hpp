@@ -20,8 +20,10 @@
 //          h += branch.proj.{l}(b_l) (a zero-initialised 1x1x1 conv); skip_l = h;
 //          h = downsample (Conv3d (1,3,3), stride (1,2,2), padding (0,1,1)) unless l = D-1.
 //   mid:   h = Stage(c_{D-1} -> c_{D-1}, with attention).
-//   up level l = D-1..0: h = Stage(concat[h, skip_l] -> c_l); for l > 0: nearest upsampling
-//          over H and W ({1, 2, 2}) then a 1x3x3 conv.
+//   up level l = D-1..0: h = Stage(concat[h, skip_l] (2 c_l) -> c_l); for l > 0: nearest
+//          upsampling over H and W ({1, 2, 2}) then a 1x3x3 conv c_l -> c_{l-1}, so that the
+//          next level's input matches its skip (diffusers keeps c_l through the upsampler and
+//          widens the next ResBlock instead; narrowing first halves that full-resolution conv).
 //   out = conv_out(SiLU(GroupNorm(h))), 1x3x3 (c_0 -> C).
 //   branch: b = branch.conv_in(branch input); b_l = branch Stage_l(b) for l < branch_levels,
 //          with the backbone's downsampling between levels. Its modules start as copies of
@@ -81,10 +83,10 @@ namespace fec::diffusion {
 
 struct VideoUNetOptions {
   index_t latent_channels = 4;             ///< C: channels of the latent (the output has C)
-  std::vector<index_t> channels{32, 64};   ///< width per level; its size is the level count D
-  std::vector<index_t> attention_levels{1};  ///< levels whose stages have attention (mid always)
+  std::vector<index_t> channels{16, 32, 64};  ///< width per level; its size is the level count D
+  std::vector<index_t> attention_levels{1, 2};  ///< levels whose stages have attention (mid always)
   index_t norm_groups = 8;                 ///< GroupNorm groups; divides every width
-  index_t head_dim = 32;                   ///< attention head width; divides every attended width
+  index_t head_dim = 16;                   ///< attention head width; divides every attended width
   index_t ff_mult = 2;                     ///< attention feed-forward hidden width / c
   bool causal_temporal = false;            ///< causal (front-only) padding in the temporal convs
   bool use_branch = true;                  ///< build the context branch (false: backbone alone)
@@ -337,9 +339,8 @@ class VideoUNet : public nn::Module {
     upsample_.resize(static_cast<std::size_t>(levels));
     for (index_t l = levels - 1; l >= 0; --l) {
       const index_t c = o.channels[l];
-      up_[l] = detail::VideoStage<T>(prev + c, c, has_attention(l), o, temb, gen);
-      if (l > 0) upsample_[l] = detail::conv133<T>(c, c, gen);
-      prev = c;
+      up_[l] = detail::VideoStage<T>(2 * c, c, has_attention(l), o, temb, gen);
+      if (l > 0) upsample_[l] = detail::conv133<T>(c, o.channels[l - 1], gen);
     }
     norm_out_ = nn::GroupNorm<T>({.num_groups = o.norm_groups, .num_channels = c0});
     conv_out_ = detail::conv133<T>(c0, o.latent_channels, gen);
