@@ -21,6 +21,7 @@
 #include "fec/ops/loss.hpp"
 #include "fec/optim/adam.hpp"
 #include "support/expect_error.hpp"
+#include "support/fixtures.hpp"
 #include "support/threads.hpp"
 
 namespace FEC_TEST_UNIT {
@@ -317,6 +318,53 @@ TEST(VideoUNet, RefusesInputsThatDoNotMatchTheModel) {
   EXPECT_TRUE(throws_with<ValueError>(make(with([](auto& o) { o.head_dim = 3; o.norm_groups = 1; })),
                                       {"head_dim=3", "width 16"}));
   EXPECT_TRUE(throws_with<ValueError>(make(with([](auto& o) { o.channels = {}; })), {"at least one level"}));
+}
+
+// gen_video_unet.py's OPTIONS.
+template <class T>
+VideoUNet<T> fixture_model() {
+  VideoUNetOptions o;
+  o.latent_channels = 2;
+  o.channels = {4, 8};
+  o.attention_levels = {1};
+  o.norm_groups = 2;
+  o.head_dim = 4;
+  o.ff_mult = 2;
+  o.branch_levels = 2;
+  o.text.dim = 6;
+  o.text.heads = 2;
+  o.text.layers = 1;
+  Generator gen(0);
+  return VideoUNet<T>(o, gen);
+}
+
+// PyTorch parity of the whole model (text encoder, backbone, a two-level branch; every
+// parameter non-zero) in double: the output and every parameter's gradient.
+TEST(VideoUNet, MatchesThePyTorchReference) {
+  const auto f = fec::testing::load_fixture<double>("diffusion/video_unet.safetensors");
+  auto at = [&](const std::string& k) { return fec::testing::fixture_entry(f, k); };
+  VideoUNet<double> net = fixture_model<double>();
+  fec::nn::StateDict<double> state;
+  for (const auto& [k, v] : f)
+    if (k.rfind("state/", 0) == 0) state.emplace(k.substr(6), v);
+  const auto report = fec::nn::load_state_dict(net, state, true);
+  ASSERT_TRUE(report.missing.empty() && report.unexpected.empty() && report.mismatched.empty());
+  const std::vector<std::string> prompts{"Open the drawer", "push the handle to close the drawer, please"};
+  const auto tokens = net.text_encoder().tokenize(prompts);
+  ASSERT_EQ(tokens.length, at("ids").shape()[1]);
+  for (std::size_t i = 0; i < tokens.ids.size(); ++i) ASSERT_EQ(double(tokens.ids[i]), at("ids").data()[i]) << i;
+  const auto text = net.text_encoder().forward(tokens);
+  const Var<double> out = net.predict(Var<double>(at("noisy")), at("t"), Var<double>(at("first")),
+                                      Var<double>(at("twin")), text);
+  // The reference ran in float64 on the same float32 values; its results were rounded to float32.
+  EXPECT_TRUE(fec::testing::allclose(out.value(), at("output"), 1e-6, 1e-7));
+  out.backward(at("grad_output"));
+  int checked = 0;
+  for (const auto& [name, p] : fec::nn::named_parameters<double>(net)) {
+    EXPECT_TRUE(fec::testing::allclose(p.grad(), at("grad/" + name), 1e-5, 1e-6)) << name;
+    ++checked;
+  }
+  EXPECT_EQ(checked, static_cast<int>(state.size()));
 }
 
 // A tiny overfit: the v-loss on one clip (fixed prompt, first frame and twin) at fixed
