@@ -143,6 +143,19 @@ TEST(VideoUNet, BranchAddsExactlyNothingAtInitialisation) {
   }
 }
 
+TEST(VideoUNet, ThePromptReachesTheOutput) {
+  Generator gen(13);
+  const VideoUNet<float> net(tiny(), gen);
+  const Var<float> x(fec::randn<float>({1, 4, 2, 4, 4}, gen));
+  const Tensor<float> t = timesteps({300});
+  const Tensor<float> a = net.forward(x, t, net.encode_text({"open the drawer"})).value();
+  EXPECT_GT(max_abs_diff(a, net.forward(x, t, net.encode_text({"close the drawer"})).value()), 1e-4);
+  EXPECT_GT(max_abs_diff(a, net.forward(x, t, net.encode_text({"open the drawer"}, {true})).value()), 1e-4);
+  // The null prompt: an empty prompt and a dropped one are the same input.
+  EXPECT_TRUE(same(net.forward(x, t, net.encode_text({""})).value(),
+                   net.forward(x, t, net.encode_text({"open the drawer"}, {true})).value()));
+}
+
 TEST(VideoUNet, TemporalConvBlockIsTheIdentityAtInitialisation) {
   for (bool causal : {false, true}) {
     Generator gen(4);
