@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "fec/core/tensor_math.hpp"
 #include "fec/diffusion/schedule.hpp"
 #include "fec/diffusion/video_unet.hpp"
 #include "fec/io/state_dict.hpp"
