@@ -113,6 +113,17 @@ TEST(DiffusionTrainer, ResumeFromACheckpointReproducesTheUninterruptedRunBitwise
     VideoUNet<float> net_c(tiny(), init_c);
     DiffusionTrainer<float> c(net_c, opt);
     EXPECT_FALSE(same_params(net_a, net_c));
+    {  // A checkpoint that does not fit (a model without the branch) changes nothing.
+      Generator init_d(4), gen_d(8);
+      VideoUNet<float> net_d(tiny(false), init_d);
+      DiffusionTrainer<float> d(net_d, opt);
+      const auto snap = snapshot(net_d);
+      EXPECT_THROW(d.load_checkpoint(path, gen_d), ValueError);
+      EXPECT_TRUE(unchanged(net_d, snap));
+      EXPECT_EQ(d.step_count(), 0);
+      Generator fresh(8);
+      EXPECT_EQ(gen_d(), fresh());
+    }
     c.load_checkpoint(path, gen_c);
     EXPECT_EQ(c.step_count(), 3);
     EXPECT_EQ(c.ema().num_updates(), 3);

@@ -97,8 +97,9 @@ struct DiffusionTrainerOptions {
   NoiseScheduleOptions schedule = paper_noise_schedule();
   PredictionType prediction_type = PredictionType::v_prediction;
   DiffusionLoss loss = DiffusionLoss::target_mse;
-  /// First-frame noise augmentation: sigma = exp(N(log_mean, log_std)) per item (the values of
-  /// diffusers' CogVideoX image-to-video fine-tuning script: median sigma 0.05).
+  /// First-frame noise augmentation: sigma = exp(N(log_mean, log_std)) per item, median
+  /// exp(-3) = 0.05. The rule and values of public CogVideoX image-to-video training code,
+  /// which adds the noise to the image before encoding; here it goes on the latent.
   bool first_frame_noise = true;
   double first_frame_noise_log_mean = -3.0;
   double first_frame_noise_log_std = 0.5;
@@ -194,8 +195,7 @@ class DiffusionTrainer {
     check_batch(batch);
     const Generator saved_gen = gen;
     const Shape& s = batch.target.shape();
-    const index_t n = s[0], per_item = batch.target.numel() / n, frame = s[3] * s[4] * s[1];
-    (void)frame;
+    const index_t n = s[0], per_item = batch.target.numel() / n;
     const index_t n_train = schedule_.num_train_timesteps();
 
     // 1-5: the draws, in the documented order.
