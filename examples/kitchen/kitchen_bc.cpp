@@ -58,6 +58,18 @@ struct Args {
   bool no_future_model = false, quiet = false;
 };
 
+/// `defaults` (BCTrainOptions or SfpTrainOptions) with the command line's training flags.
+template <class TrainOptions>
+TrainOptions train_options(TrainOptions to, const Args& args) {
+  to.epochs = args.epochs;
+  to.patience = args.patience;
+  to.seed = args.seed;
+  to.checkpoint = args.out;
+  to.progress = !args.quiet;
+  if (args.lr > 0) to.lr = args.lr;
+  return to;
+}
+
 template <class Policy, class Train, class Evaluate>
 int run(Policy& policy, const Args& args, const std::vector<fec::kitchen::TaskId>& tasks, Train&& train_policy,
         Evaluate&& evaluate) {
@@ -200,14 +212,7 @@ int main(int argc, char** argv) {
       return run(
           policy, args, tasks,
           [&](const fec::policy::BCDataset<float>& data) {
-            fec::policy::BCTrainOptions to;
-            to.epochs = args.epochs;
-            to.patience = args.patience;
-            to.seed = args.seed;
-            to.checkpoint = args.out;
-            to.progress = !args.quiet;
-            if (args.lr > 0) to.lr = args.lr;
-            return fec::policy::train_bc(policy, data, to);
+            return fec::policy::train_bc(policy, data, train_options(fec::policy::BCTrainOptions{}, args));
           },
           [&](const auto&... a) { return kitchen::evaluate_bc(policy, a...); });
     }
@@ -226,14 +231,7 @@ int main(int argc, char** argv) {
     return run(
         policy, args, tasks,
         [&](const fec::policy::BCDataset<float>& data) {
-          fec::policy::SfpTrainOptions to = fec::policy::sfp_fec_train_options();
-          to.epochs = args.epochs;
-          to.patience = args.patience;
-          to.seed = args.seed;
-          to.checkpoint = args.out;
-          to.progress = !args.quiet;
-          if (args.lr > 0) to.lr = args.lr;
-          return fec::policy::train_sfp(policy, data, to);
+          return fec::policy::train_sfp(policy, data, train_options(fec::policy::sfp_fec_train_options(), args));
         },
         [&](const auto&... a) { return kitchen::evaluate_sfp(policy, a...); });
   } catch (const fec::Error& e) {

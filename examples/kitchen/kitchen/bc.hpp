@@ -252,21 +252,28 @@ class BCController {
   BCDecision decision_;
 };
 
-/// Runs `policy` for one episode of `task` from `seed` under `condition` (see the file comment)
-/// and reports how it ended.
-template <class Policy>
-BCEpisodeResult run_bc_episode(Policy& policy, TaskId task, index_t task_id, std::uint64_t seed,
-                               conditioning::FutureCondition condition, const Episode* future_source,
-                               const BCEvalOptions& opt = {}) {
-  BCController<Policy> controller(policy, task_id);
-  KitchenEnv env({.task = std::string(task_name(task)), .max_steps = opt.max_steps, .render = true,
-                  .width = opt.record.width, .height = opt.record.height});
-  controller.begin(env.reset(seed), condition, future_source);
+namespace detail {
+
+/// The rendered environment an evaluation episode of `task` runs in.
+inline KitchenEnv evaluation_env(TaskId task, const BCEvalOptions& opt) {
+  return KitchenEnv({.task = std::string(task_name(task)), .max_steps = opt.max_steps, .render = true,
+                     .width = opt.record.width, .height = opt.record.height});
+}
+
+/// Steps `env` (already reset) with the kActionDim values `act(step)` points to until the
+/// episode ends, handing each new observation to `observe`. `act` returning nullptr ends the
+/// episode as a failure flagged `diverged`.
+template <class Act, class Observe>
+BCEpisodeResult play_episode(KitchenEnv& env, Act&& act, Observe&& observe) {
   BCEpisodeResult result;
   while (true) {
-    const Tensor<float>& a = controller.decide(env.steps()).action;
+    const float* a = act(env.steps());
+    if (a == nullptr) {
+      result.diverged = true;
+      return result;
+    }
     double action[kActionDim];
-    for (index_t j = 0; j < kActionDim; ++j) action[j] = a.data()[j];
+    for (index_t j = 0; j < kActionDim; ++j) action[j] = a[j];
     const auto& r = env.step(action);
     result.steps = env.steps();
     if (r.done()) {
@@ -274,8 +281,24 @@ BCEpisodeResult run_bc_episode(Policy& policy, TaskId task, index_t task_id, std
       result.invalid = r.invalid;
       return result;
     }
-    controller.observe(r.observation);
+    observe(r.observation);
   }
+}
+
+}  // namespace detail
+
+/// Runs `policy` for one episode of `task` from `seed` under `condition` (see the file comment)
+/// and reports how it ended.
+template <class Policy>
+BCEpisodeResult run_bc_episode(Policy& policy, TaskId task, index_t task_id, std::uint64_t seed,
+                               conditioning::FutureCondition condition, const Episode* future_source,
+                               const BCEvalOptions& opt = {}) {
+  BCController<Policy> controller(policy, task_id);
+  KitchenEnv env = detail::evaluation_env(task, opt);
+  controller.begin(env.reset(seed), condition, future_source);
+  return detail::play_episode(
+      env, [&](int step) { return controller.decide(step).action.data(); },
+      [&](const KitchenObservation& o) { controller.observe(o); });
 }
 
 /// The non-empty items of a comma-separated list ("a,b,,c" -> a, b, c): the programs' flags.

@@ -49,31 +49,20 @@ BCEpisodeResult run_sfp_episode(Policy& policy, TaskId task, index_t task_id, st
                                 conditioning::FutureCondition condition, const Episode* future_source,
                                 const BCEvalOptions& opt = {}) {
   KitchenObserver<Policy> observer(policy, task_id, "run_sfp_episode");
-  KitchenEnv env({.task = std::string(task_name(task)), .max_steps = opt.max_steps, .render = true,
-                  .width = opt.record.width, .height = opt.record.height});
+  KitchenEnv env = detail::evaluation_env(task, opt);
   observer.begin(env.reset(seed), condition, future_source);
   policy.reset_stream();
   Generator gen(seed);
-  BCEpisodeResult result;
-  while (true) {
-    std::span<const float> a;
-    try {
-      a = policy.next_action(observer.input(env.steps()), gen);
-    } catch (const ValueError&) {  // a diverging flow (FlowStream refuses a non-finite point)
-      result.diverged = true;
-      return result;
-    }
-    double action[kActionDim];
-    for (index_t j = 0; j < kActionDim; ++j) action[j] = a[j];
-    const auto& r = env.step(action);
-    result.steps = env.steps();
-    if (r.done()) {
-      result.success = r.success;
-      result.invalid = r.invalid;
-      return result;
-    }
-    observer.observe(r.observation);
-  }
+  return detail::play_episode(
+      env,
+      [&](int step) -> const float* {
+        try {
+          return policy.next_action(observer.input(step), gen).data();
+        } catch (const ValueError&) {  // a diverging flow (FlowStream refuses a non-finite point)
+          return nullptr;
+        }
+      },
+      [&](const KitchenObservation& o) { observer.observe(o); });
 }
 
 /// Successes of the SFP `policy` (run_sfp_episode) as evaluate_episodes() counts them.

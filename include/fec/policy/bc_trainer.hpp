@@ -260,19 +260,31 @@ void check_policy_train_options(const Options& o, const char* call) {
 }
 }  // namespace detail
 
-/// The mean loss of `policy` over `samples` (no gradients), in batches of `batch_size`.
-template <class Policy, std::floating_point T>
-double bc_loss_over(Policy& policy, const BCDataset<T>& data, const std::vector<BCSample>& samples,
-                    index_t batch_size, const BCLossOptions& lo = {}) {
+namespace detail {
+/// The sample-weighted mean of `batch_loss(batch)` over `samples` in batches of `batch_size`,
+/// without gradients (NaN for no samples).
+template <std::floating_point T, class BatchLoss>
+double mean_loss_over(const BCDataset<T>& data, const std::vector<BCSample>& samples, index_t batch_size,
+                      BatchLoss&& batch_loss) {
   NoGradGuard no_grad;
   double total = 0;
   for (std::size_t s = 0; s < samples.size(); s += static_cast<std::size_t>(batch_size)) {
     const std::size_t e = std::min(samples.size(), s + static_cast<std::size_t>(batch_size));
     BCBatch<T> b = data.make_batch(static_cast<index_t>(e - s));
     data.fill(std::span(samples).subspan(s, e - s), b);
-    total += policy.loss(policy.forward(b.input(policy)), b.actions, lo).total.item() * double(e - s);
+    total += batch_loss(b) * double(e - s);
   }
   return samples.empty() ? std::numeric_limits<double>::quiet_NaN() : total / double(samples.size());
+}
+}  // namespace detail
+
+/// The mean loss of `policy` over `samples` (no gradients), in batches of `batch_size`.
+template <class Policy, std::floating_point T>
+double bc_loss_over(Policy& policy, const BCDataset<T>& data, const std::vector<BCSample>& samples,
+                    index_t batch_size, const BCLossOptions& lo = {}) {
+  return detail::mean_loss_over(data, samples, batch_size, [&](const BCBatch<T>& b) {
+    return policy.loss(policy.forward(b.input(policy)), b.actions, lo).total.item();
+  });
 }
 
 namespace detail {

@@ -54,6 +54,7 @@
 #include "fec/nn/norm.hpp"
 #include "fec/ops/pointwise.hpp"
 #include "fec/ops/shape.hpp"
+#include "fec/policy/flow_velocity.hpp"  // detail::check_time_and_context, time_embedding
 
 namespace fec::policy {
 
@@ -252,19 +253,8 @@ class FlowVelocityUNet1D : public nn::Module {
               L == 1 ? std::to_string(o_.dim) + "]" : std::string(), ", got ",
               x.defined() ? to_string(x.shape()) : std::string("none"));
     const index_t n = x.size(0);
-    FEC_CHECK(t.defined() && t.shape() == Shape({n, 1}), ShapeError, call, ": expected t [", n, ", 1], got ",
-              t.defined() ? to_string(t.shape()) : std::string("none"));
-    if (o_.context_dim > 0) {
-      FEC_CHECK(context.defined() && context.shape() == Shape({n, o_.context_dim}), ShapeError, call,
-                ": expected context [", n, ", ", o_.context_dim, "], got ",
-                context.defined() ? to_string(context.shape()) : std::string("none"));
-    } else {
-      FEC_CHECK(!context.defined(), ShapeError, call, ": this network takes no context (context_dim = 0), got ",
-                to_string(context.shape()));
-    }
-    Tensor<T> scaled = Tensor<T>::empty({n});
-    for (index_t i = 0; i < n; ++i) scaled.data()[i] = static_cast<T>(t.data()[i] * o_.time_scale);
-    const Var<T> e_t(timestep_embedding(scaled, o_.time_dim));
+    detail::check_time_and_context(t, context, n, o_.context_dim, call);
+    const Var<T> e_t(detail::time_embedding(t, o_.time_scale, o_.time_dim));
     const Var<T> f_t = fc2_(mish(fc1_(e_t)));
     const Var<T> cond = o_.context_dim > 0 ? concat<T>({f_t, context}, 1) : f_t;
     const Var<T> mc = mish(cond);

@@ -21,6 +21,35 @@
 
 namespace fec::policy {
 
+namespace detail {
+
+/// The checks every velocity network's forward() makes of t [N, 1] and its context.
+template <std::floating_point T>
+void check_time_and_context(const Tensor<T>& t, const Var<T>& context, index_t n, index_t context_dim,
+                            const char* call) {
+  FEC_CHECK(t.defined() && t.shape() == Shape({n, 1}), ShapeError, call, ": expected t [", n, ", 1], got ",
+            t.defined() ? to_string(t.shape()) : std::string("none"));
+  if (context_dim > 0) {
+    FEC_CHECK(context.defined() && context.shape() == Shape({n, context_dim}), ShapeError, call,
+              ": expected context [", n, ", ", context_dim, "], got ",
+              context.defined() ? to_string(context.shape()) : std::string("none"));
+  } else {
+    FEC_CHECK(!context.defined(), ShapeError, call, ": this network takes no context (context_dim = 0), got ",
+              to_string(context.shape()));
+  }
+}
+
+/// sinusoid(time_scale * t) [N, time_dim] (nn::timestep_embedding's layout) of t [N, 1].
+template <std::floating_point T>
+Tensor<T> time_embedding(const Tensor<T>& t, double time_scale, index_t time_dim) {
+  const index_t n = t.size(0);
+  Tensor<T> scaled = Tensor<T>::empty({n});
+  for (index_t i = 0; i < n; ++i) scaled.data()[i] = static_cast<T>(t.data()[i] * time_scale);
+  return timestep_embedding(scaled, time_dim);
+}
+
+}  // namespace detail
+
 struct FlowVelocityMLPOptions {
   index_t dim = 6;             ///< size of x and v (e.g. the arm values of an action)
   index_t context_dim = 0;     ///< size of c (0: unconditional)
@@ -61,19 +90,8 @@ class FlowVelocityMLP : public nn::Module {
     FEC_CHECK(x.dim() == 2 && x.size(1) == o_.dim, ShapeError, call, ": expected x [N, ", o_.dim, "], got ",
               to_string(x.shape()));
     const index_t n = x.size(0);
-    FEC_CHECK(t.defined() && t.shape() == Shape({n, 1}), ShapeError, call, ": expected t [", n, ", 1], got ",
-              t.defined() ? to_string(t.shape()) : std::string("none"));
-    if (o_.context_dim > 0) {
-      FEC_CHECK(context.defined() && context.shape() == Shape({n, o_.context_dim}), ShapeError, call,
-                ": expected context [", n, ", ", o_.context_dim, "], got ",
-                context.defined() ? to_string(context.shape()) : std::string("none"));
-    } else {
-      FEC_CHECK(!context.defined(), ShapeError, call, ": this network takes no context (context_dim = 0), got ",
-                to_string(context.shape()));
-    }
-    Tensor<T> scaled = Tensor<T>::empty({n});
-    for (index_t i = 0; i < n; ++i) scaled.data()[i] = static_cast<T>(t.data()[i] * o_.time_scale);
-    const Var<T> e_t(timestep_embedding(scaled, o_.time_dim));
+    detail::check_time_and_context(t, context, n, o_.context_dim, call);
+    const Var<T> e_t(detail::time_embedding(t, o_.time_scale, o_.time_dim));
     const Var<T> z = o_.context_dim > 0 ? concat<T>({context, e_t}, 1) : e_t;
     Var<T> h = x;
     for (std::size_t i = 0; i < linears_.size(); ++i) {

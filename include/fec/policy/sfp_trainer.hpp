@@ -47,15 +47,9 @@ inline SfpTrainOptions sfp_fec_train_options() {
 template <class Policy, std::floating_point T>
 double sfp_loss_over(Policy& policy, const BCDataset<T>& data, const std::vector<BCSample>& samples,
                      index_t batch_size, Generator& gen, const SfpLossOptions& lo = {}) {
-  NoGradGuard no_grad;
-  double total = 0;
-  for (std::size_t s = 0; s < samples.size(); s += static_cast<std::size_t>(batch_size)) {
-    const std::size_t e = std::min(samples.size(), s + static_cast<std::size_t>(batch_size));
-    BCBatch<T> b = data.make_batch(static_cast<index_t>(e - s));
-    data.fill(std::span(samples).subspan(s, e - s), b);
-    total += policy.loss(b.input(policy), b.previous, b.actions, gen, lo).total.item() * double(e - s);
-  }
-  return samples.empty() ? std::numeric_limits<double>::quiet_NaN() : total / double(samples.size());
+  return detail::mean_loss_over(data, samples, batch_size, [&](const BCBatch<T>& b) {
+    return policy.loss(b.input(policy), b.previous, b.actions, gen, lo).total.item();
+  });
 }
 
 /// Trains `policy` on `data` (see the file comment). The policy ends with the averaged weights
