@@ -1,0 +1,180 @@
+// fec_train_codec: trains the latent codec of the video diffusion model (issue 12,
+// diffusion/autoencoder.hpp) on kitchen frames and reports its reconstruction PSNR on
+// held-out episodes.
+//
+// Frames: the scripted expert of each of the ten tasks is rolled out for --episodes seeds
+// (0, 1, ...; held out: --heldout seeds from 1000), every --stride-th step kept, each step
+// rendered twice at --size (with the arm and robot-free, the digital-twin view). PSNR is over
+// the whole frame, reconstructions clamped to [0, 1]. Writes <out>/codec.safetensors (the state
+// dict, scaling_factor included), <out>/reconstructions.png (pairs of rows: held-out originals,
+// their reconstructions) and <out>/summary.json.
+//
+//   fec_train_codec --out codec_run --steps 3000 --threads 2
+#define STB_IMAGE_WRITE_IMPLEMENTATION
+#include <CLI/CLI.hpp>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include <fec/core/parallel.hpp>
+#include <fec/diffusion/autoencoder.hpp>
+#include <fec/diffusion/autoencoder_trainer.hpp>
+#include <fec/io/state_dict.hpp>
+#include <kitchen/dataset.hpp>
+#include <nlohmann/json.hpp>
+
+namespace {
+
+using namespace fec;
+using fec::kitchen::Image;
+
+struct FrameSet {
+  std::vector<Image> images;
+  std::vector<std::string> tags;  // "task/seed/step/view"
+};
+
+void collect(FrameSet& set, std::uint64_t seed0, int episodes, int stride, int size) {
+  for (const auto& info : kitchen::kTasks)
+    for (int e = 0; e < episodes; ++e) {
+      const std::uint64_t seed = seed0 + static_cast<std::uint64_t>(e);
+      const kitchen::Episode ep = kitchen::record_episode(info.id, seed, {.width = size, .height = size});
+      for (std::size_t i = 0; i < ep.frames.size(); i += static_cast<std::size_t>(stride)) {
+        const std::string tag = std::string(info.name) + "/" + std::to_string(seed) + "/" + std::to_string(i);
+        set.images.push_back(ep.frames[i]);
+        set.tags.push_back(tag + "/robot");
+        set.images.push_back(ep.robot_free_frames[i]);
+        set.tags.push_back(tag + "/robot_free");
+      }
+    }
+}
+
+Tensor<float> to_tensor(const std::vector<Image>& images) {
+  const int w = images.front().width, h = images.front().height;
+  Tensor<float> t = Tensor<float>::empty({static_cast<index_t>(images.size()), 3, h, w});
+  float* d = t.data();
+  for (const Image& img : images)
+    for (int c = 0; c < 3; ++c)
+      for (int p = 0; p < w * h; ++p) *d++ = static_cast<float>(img.rgb[static_cast<std::size_t>(3 * p + c)]) / 255.0f;
+  return t;
+}
+
+Image to_image(const Tensor<float>& chw) {
+  const int h = static_cast<int>(chw.size(1)), w = static_cast<int>(chw.size(2));
+  Image img{w, h, std::vector<std::uint8_t>(static_cast<std::size_t>(3 * w * h))};
+  for (int c = 0; c < 3; ++c)
+    for (int p = 0; p < w * h; ++p) {
+      const float v = std::clamp(chw.data()[c * w * h + p], 0.0f, 1.0f);
+      img.rgb[static_cast<std::size_t>(3 * p + c)] = static_cast<std::uint8_t>(std::lround(v * 255.0f));
+    }
+  return img;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Train the latent codec (video diffusion, issue 12) on kitchen frames; report held-out PSNR"};
+  std::string out = "codec_run", loss = "l1";
+  int size = 64, episodes = 3, heldout = 1, stride = 3, threads = 2;
+  std::uint64_t seed = 0;
+  diffusion::LatentAutoencoderOptions mo{.base_channels = 16, .channel_mult = {1, 2, 4}};
+  diffusion::AutoencoderTrainOptions to{.steps = 3000, .batch_size = 16};
+  bool resume = false;
+  app.add_option("--out", out, "output directory");
+  app.add_option("--size", size, "frame width and height (a multiple of 4)")->check(CLI::Range(8, 256));
+  app.add_option("--episodes", episodes, "training episodes per task (seeds 0..)")->check(CLI::Range(1, 100));
+  app.add_option("--heldout", heldout, "held-out episodes per task (seeds 1000..)")->check(CLI::Range(1, 100));
+  app.add_option("--stride", stride, "keep every stride-th step of an episode")->check(CLI::Range(1, 100));
+  app.add_option("--threads", threads, "worker threads")->check(CLI::Range(1, 64));
+  app.add_option("--seed", seed, "initialisation and batch seed");
+  app.add_option("--base-channels", mo.base_channels, "channels of the first level");
+  app.add_option("--channel-mult", mo.channel_mult, "channel multiplier per level (levels = its size - 1)");
+  app.add_option("--layers", mo.layers_per_block, "residual blocks per level");
+  app.add_option("--latent-channels", mo.latent_channels, "latent channels");
+  app.add_option("--groups", mo.groups, "GroupNorm groups");
+  app.add_flag("--kl", mo.kl, "KL-regularised (mean and log-variance)");
+  app.add_flag("!--no-mid", mo.mid_block, "leave out the mid blocks");
+  app.add_option("--steps", to.steps, "optimizer steps");
+  app.add_option("--batch", to.batch_size, "frames per batch");
+  app.add_option("--lr", to.lr, "peak learning rate (AdamW, warm-up + cosine)");
+  app.add_option("--beta-kl", to.beta_kl, "weight of the KL term");
+  app.add_option("--ema", to.ema_decay, "EMA decay of the weights (0: none)");
+  app.add_option("--loss", loss, "reconstruction loss")->check(CLI::IsMember({"l1", "mse"}));
+  app.add_flag("--resume", resume, "continue from <out>/checkpoint.safetensors");
+  CLI11_PARSE(app, argc, argv);
+  try {
+    mo.downsample_levels = static_cast<index_t>(mo.channel_mult.size()) - 1;
+    to.loss = loss == "l1" ? diffusion::ReconstructionLoss::l1 : diffusion::ReconstructionLoss::mse;
+    to.checkpoint = std::filesystem::path(out) / "checkpoint.safetensors";
+    to.checkpoint_every = 500;
+    to.resume = resume;
+    to.warmup_steps = std::min<index_t>(to.warmup_steps, to.steps);
+    set_num_threads(threads);
+    std::filesystem::create_directories(out);
+
+    const auto t0 = std::chrono::steady_clock::now();
+    FrameSet train, test;
+    collect(train, 0, episodes, stride, size);
+    collect(test, 1000, heldout, stride, size);
+    const Tensor<float> train_x = to_tensor(train.images), test_x = to_tensor(test.images);
+    const double render_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::printf("frames: %lld train (%d episodes x 10 tasks), %lld held out (%d x 10), %dx%d, rendered in %.1f s\n",
+                static_cast<long long>(train_x.size(0)), episodes, static_cast<long long>(test_x.size(0)), heldout, size,
+                size, render_s);
+
+    Generator gen(seed);
+    diffusion::LatentAutoencoder<float> model(mo, gen);
+    std::printf("codec: %lld parameters, latents %lld x %d x %d%s\n", static_cast<long long>(nn::num_parameters<float>(model)),
+                static_cast<long long>(mo.latent_channels), size / static_cast<int>(model.factor()),
+                size / static_cast<int>(model.factor()), mo.kl ? ", KL" : "");
+    const diffusion::AutoencoderTrainResult r = diffusion::train_autoencoder(model, train_x, to, gen);
+    const float scale = diffusion::fit_scaling_factor(model, train_x);
+    const auto m_test = diffusion::reconstruction_metrics(model, test_x);
+    const auto m_train = diffusion::reconstruction_metrics(model, train_x);
+    std::printf("trained %lld steps (from %lld) in %.1f s, loss %.5f; scaling_factor %.4f\n",
+                static_cast<long long>(r.steps), static_cast<long long>(r.start_step), r.seconds, r.final_loss, scale);
+    std::printf("held-out PSNR %.2f dB (pooled MSE), %.2f dB (mean over frames); train %.2f dB\n", m_test.psnr,
+                m_test.mean_psnr, m_train.psnr);
+
+    io::save_state_dict<float>(std::filesystem::path(out) / "codec.safetensors", model);
+    // Originals and reconstructions of held-out frames spread over all tasks and both views.
+    const int cols = 10, rows = 4;
+    std::vector<std::vector<Image>> grid;
+    {
+      NoGradGuard no_grad;
+      const index_t n = test_x.size(0), picks = cols * rows / 2 * 2;
+      std::vector<index_t> idx;
+      for (index_t k = 0; k < picks / 2; ++k) {
+        const index_t i = (k * n / (picks / 2)) & ~index_t{1};
+        idx.push_back(i);      // with the arm
+        idx.push_back(i + 1);  // robot-free
+      }
+      for (int r0 = 0; r0 < rows; ++r0) {
+        std::vector<Image> orig, rec;
+        for (int c = 0; c < cols; ++c) {
+          const index_t i = idx[static_cast<std::size_t>(r0 * cols + c)];
+          const Tensor<float> x = test_x.narrow0(i, 1);
+          const Tensor<float> y = model.reconstruct(Var<float>(x)).value();
+          orig.push_back(to_image(x.select0(0)));
+          rec.push_back(to_image(y.select0(0)));
+        }
+        grid.push_back(orig);
+        grid.push_back(rec);
+      }
+    }
+    kitchen::write_png_strip((std::filesystem::path(out) / "reconstructions.png").string(), grid);
+    nlohmann::json summary = {{"train_frames", train_x.size(0)}, {"heldout_frames", test_x.size(0)},
+                              {"size", size}, {"steps", r.steps}, {"train_seconds", r.seconds},
+                              {"final_loss", r.final_loss}, {"scaling_factor", scale},
+                              {"heldout_psnr", m_test.psnr}, {"heldout_mean_psnr", m_test.mean_psnr},
+                              {"train_psnr", m_train.psnr}, {"parameters", nn::num_parameters<float>(model)},
+                              {"base_channels", mo.base_channels}, {"channel_mult", mo.channel_mult},
+                              {"latent_channels", mo.latent_channels}, {"kl", mo.kl}, {"threads", threads}};
+    std::ofstream(std::filesystem::path(out) / "summary.json") << summary.dump(2) << "\n";
+    std::printf("wrote %s/codec.safetensors, reconstructions.png, summary.json\n", out.c_str());
+  } catch (const fec::Error& e) {
+    std::fprintf(stderr, "fec_train_codec: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}
