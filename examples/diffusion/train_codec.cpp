@@ -20,6 +20,7 @@
 #include <fec/core/parallel.hpp>
 #include <fec/diffusion/autoencoder.hpp>
 #include <fec/diffusion/autoencoder_trainer.hpp>
+#include <fec/io/checkpoint.hpp>
 #include <fec/io/state_dict.hpp>
 #include <kitchen/dataset.hpp>
 #include <nlohmann/json.hpp>
@@ -74,12 +75,12 @@ Image to_image(const Tensor<float>& chw) {
 
 int main(int argc, char** argv) {
   CLI::App app{"Train the latent codec (video diffusion, issue 12) on kitchen frames; report held-out PSNR"};
-  std::string out = "codec_run", loss = "l1";
+  std::string out = "codec_run", loss = "l1", checkpoint;
   int size = 64, episodes = 3, heldout = 1, stride = 3, threads = 2;
   std::uint64_t seed = 0;
   diffusion::LatentAutoencoderOptions mo{.base_channels = 16, .channel_mult = {1, 2, 4}};
   diffusion::AutoencoderTrainOptions to{.steps = 3000, .batch_size = 16};
-  bool resume = false;
+  bool resume = false, eval_only = false;
   app.add_option("--out", out, "output directory");
   app.add_option("--size", size, "frame width and height (a multiple of 4)")->check(CLI::Range(8, 256));
   app.add_option("--episodes", episodes, "training episodes per task (seeds 0..)")->check(CLI::Range(1, 100));
@@ -101,11 +102,13 @@ int main(int argc, char** argv) {
   app.add_option("--ema", to.ema_decay, "EMA decay of the weights (0: none)");
   app.add_option("--loss", loss, "reconstruction loss")->check(CLI::IsMember({"l1", "mse"}));
   app.add_flag("--resume", resume, "continue from <out>/checkpoint.safetensors");
+  app.add_option("--checkpoint", checkpoint, "checkpoint file (default <out>/checkpoint.safetensors)");
+  app.add_flag("--eval-only", eval_only, "no training: evaluate the model of the checkpoint");
   CLI11_PARSE(app, argc, argv);
   try {
     mo.downsample_levels = static_cast<index_t>(mo.channel_mult.size()) - 1;
     to.loss = loss == "l1" ? diffusion::ReconstructionLoss::l1 : diffusion::ReconstructionLoss::mse;
-    to.checkpoint = std::filesystem::path(out) / "checkpoint.safetensors";
+    to.checkpoint = checkpoint.empty() ? std::filesystem::path(out) / "checkpoint.safetensors" : std::filesystem::path(checkpoint);
     to.checkpoint_every = 500;
     to.resume = resume;
     to.warmup_steps = std::min<index_t>(to.warmup_steps, to.steps);
@@ -127,14 +130,27 @@ int main(int argc, char** argv) {
     std::printf("codec: %lld parameters, latents %lld x %d x %d%s\n", static_cast<long long>(nn::num_parameters<float>(model)),
                 static_cast<long long>(mo.latent_channels), size / static_cast<int>(model.factor()),
                 size / static_cast<int>(model.factor()), mo.kl ? ", KL" : "");
-    const diffusion::AutoencoderTrainResult r = diffusion::train_autoencoder(model, train_x, to, gen);
+    diffusion::AutoencoderTrainResult r;
+    if (eval_only) {
+      const io::CheckpointInfo info = io::load_checkpoint<float>(to.checkpoint, {.module = model, .strict = false});
+      r.steps = r.start_step = info.step;
+      nn::eval<float>(model);
+    } else {
+      r = diffusion::train_autoencoder(model, train_x, to, gen);
+    }
     const float scale = diffusion::fit_scaling_factor(model, train_x);
     const auto m_test = diffusion::reconstruction_metrics(model, test_x);
     const auto m_train = diffusion::reconstruction_metrics(model, train_x);
+    // Frames alternate robot / robot-free (collect()): the two views apart.
+    std::vector<Image> test_robot, test_free;
+    for (std::size_t i = 0; i < test.images.size(); ++i) (i % 2 == 0 ? test_robot : test_free).push_back(test.images[i]);
+    const auto m_robot = diffusion::reconstruction_metrics(model, to_tensor(test_robot));
+    const auto m_free = diffusion::reconstruction_metrics(model, to_tensor(test_free));
     std::printf("trained %lld steps (from %lld) in %.1f s, loss %.5f; scaling_factor %.4f\n",
                 static_cast<long long>(r.steps), static_cast<long long>(r.start_step), r.seconds, r.final_loss, scale);
-    std::printf("held-out PSNR %.2f dB (pooled MSE), %.2f dB (mean over frames); train %.2f dB\n", m_test.psnr,
-                m_test.mean_psnr, m_train.psnr);
+    std::printf("held-out PSNR %.2f dB (pooled MSE), %.2f dB (mean over frames); with the arm %.2f, robot-free %.2f; "
+                "train %.2f dB\n",
+                m_test.psnr, m_test.mean_psnr, m_robot.psnr, m_free.psnr, m_train.psnr);
 
     io::save_state_dict<float>(std::filesystem::path(out) / "codec.safetensors", model);
     // Originals and reconstructions of held-out frames spread over all tasks and both views.
@@ -167,9 +183,11 @@ int main(int argc, char** argv) {
                               {"size", size}, {"steps", r.steps}, {"train_seconds", r.seconds},
                               {"final_loss", r.final_loss}, {"scaling_factor", scale},
                               {"heldout_psnr", m_test.psnr}, {"heldout_mean_psnr", m_test.mean_psnr},
+                              {"heldout_psnr_robot", m_robot.psnr}, {"heldout_psnr_robot_free", m_free.psnr},
                               {"train_psnr", m_train.psnr}, {"parameters", nn::num_parameters<float>(model)},
                               {"base_channels", mo.base_channels}, {"channel_mult", mo.channel_mult},
-                              {"latent_channels", mo.latent_channels}, {"kl", mo.kl}, {"threads", threads}};
+                              {"latent_channels", mo.latent_channels}, {"kl", mo.kl}, {"threads", threads},
+                              {"eval_only", eval_only}};
     std::ofstream(std::filesystem::path(out) / "summary.json") << summary.dump(2) << "\n";
     std::printf("wrote %s/codec.safetensors, reconstructions.png, summary.json\n", out.c_str());
   } catch (const fec::Error& e) {

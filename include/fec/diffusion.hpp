@@ -1,7 +1,9 @@
 // fec/diffusion.hpp: diffusion: noise schedules (betas, zero-terminal SNR, SNR shift, timestep
 // spacing, add_noise / velocity / x0 and eps conversions), DDIM and DDPM steps and
-// classifier-free guidance (docs/diffusion.md).
+// classifier-free guidance; the latent codec (LatentAutoencoder) and its trainer (docs/diffusion.md).
 #pragma once
 
+#include "fec/diffusion/autoencoder.hpp"
+#include "fec/diffusion/autoencoder_trainer.hpp"
 #include "fec/diffusion/schedule.hpp"
 #include "fec/diffusion/scheduler.hpp"
