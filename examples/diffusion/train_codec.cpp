@@ -9,7 +9,7 @@
 // dict, scaling_factor included), <out>/reconstructions.png (pairs of rows: held-out originals,
 // their reconstructions) and <out>/summary.json.
 //
-//   fec_train_codec --out codec_run --steps 3000 --threads 2
+//   fec_train_codec --out codec_run          (the defaults are the run docs/diffusion.md reports)
 #define STB_IMAGE_WRITE_IMPLEMENTATION
 #include <CLI/CLI.hpp>
 #include <chrono>
@@ -76,10 +76,11 @@ Image to_image(const Tensor<float>& chw) {
 int main(int argc, char** argv) {
   CLI::App app{"Train the latent codec (video diffusion, issue 12) on kitchen frames; report held-out PSNR"};
   std::string out = "codec_run", loss = "l1", checkpoint;
-  int size = 64, episodes = 3, heldout = 1, stride = 3, threads = 2;
+  int size = 64, episodes = 8, heldout = 1, stride = 4, threads = 1;
   std::uint64_t seed = 0;
-  diffusion::LatentAutoencoderOptions mo{.base_channels = 16, .channel_mult = {1, 2, 4}};
-  diffusion::AutoencoderTrainOptions to{.steps = 3000, .batch_size = 16};
+  diffusion::LatentAutoencoderOptions mo{
+      .base_channels = 16, .channel_mult = {1, 2, 4}, .mid_block = false, .latent_channels = 8};
+  diffusion::AutoencoderTrainOptions to{.steps = 2000, .batch_size = 8};
   bool resume = false, eval_only = false;
   app.add_option("--out", out, "output directory");
   app.add_option("--size", size, "frame width and height (a multiple of 4)")->check(CLI::Range(8, 256));
@@ -94,7 +95,7 @@ int main(int argc, char** argv) {
   app.add_option("--latent-channels", mo.latent_channels, "latent channels");
   app.add_option("--groups", mo.groups, "GroupNorm groups");
   app.add_flag("--kl", mo.kl, "KL-regularised (mean and log-variance)");
-  app.add_flag("!--no-mid", mo.mid_block, "leave out the mid blocks");
+  app.add_flag("--mid", mo.mid_block, "add the mid blocks (two residual blocks at the lowest resolution)");
   app.add_option("--steps", to.steps, "optimizer steps");
   app.add_option("--batch", to.batch_size, "frames per batch");
   app.add_option("--lr", to.lr, "peak learning rate (AdamW, warm-up + cosine)");
