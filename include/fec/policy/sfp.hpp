@@ -286,11 +286,12 @@ class SfpPolicy : public nn::Module {
     FEC_CHECK(in.frames.defined() && in.frames.size(0) == 1, ShapeError,
               "SfpPolicy::next_action(): expects one observation (batch 1), got ",
               in.frames.defined() ? to_string(in.frames.shape()) : std::string("none"));
-    obs_.check_input(in);
     if (last_.empty()) reset_stream();
     const index_t a = options_.arm_dim;
-    if (replans()) {
-      const Var<T> ctx = context(in);
+    if (!replans()) {
+      obs_.check_input(in);  // read at re-plans only, checked at every call
+    } else {
+      const Var<T> ctx = context(in);  // checks the input
       ctx_.copy_(ctx.value());
       grip_.copy_(gripper_logits(Var<T>(ctx_)).value());
       const bool from_action = options_.chunk_space == SfpChunkSpace::action;
@@ -319,8 +320,7 @@ class SfpPolicy : public nn::Module {
         last_[j] = (start_[j] - point_[j]) * sd[j];
         point_[j] = start_[j];
       }
-      last_[a] = *grip >= 0 ? T(1) : T(-1);
-      scaler_.normalize_into(last_.data(), 1, last_z_.data(), nullptr);
+      last_[a] = *grip >= 0 ? T(1) : T(-1);  // last_z_ is the action space's start; not needed here
     }
     ++executed_;
     return last_;
