@@ -11,6 +11,7 @@
 
 #include "fec/diffusion/sampler.hpp"
 #include "fec/diffusion/trainer.hpp"
+#include "diffusion/tiny_video_unet.hpp"
 #include "support/expect_error.hpp"
 #include "support/threads.hpp"
 
@@ -28,20 +29,8 @@ using fec::diffusion::SamplerOptions;
 using fec::diffusion::VideoUNet;
 using fec::diffusion::VideoUNetOptions;
 using fec::testing::throws_with;
+using fec::testing::tiny_video_unet;
 
-VideoUNetOptions small(bool branch = true) {
-  VideoUNetOptions o;
-  o.latent_channels = 2;
-  o.channels = {8, 16};
-  o.attention_levels = {1};
-  o.norm_groups = 4;
-  o.head_dim = 8;
-  o.use_branch = branch;
-  o.text.dim = 16;
-  o.text.heads = 2;
-  o.text.layers = 1;
-  return o;
-}
 
 bool identical(const Tensor<float>& a, const Tensor<float>& b) {
   if (a.shape() != b.shape()) return false;
@@ -82,7 +71,7 @@ TEST(Sampler, TrainedOnOneClipReproducesItBetterThanTheTwinAndFirstFrameBaseline
   fec::testing::with_threads(1, [&] {
     const Clip clip = make_clip();
     Generator init(21), gen(22);
-    VideoUNet<float> net(small(), init);
+    VideoUNet<float> net(tiny_video_unet(), init);
     DiffusionTrainer<float> trainer(net, {.adamw = {.lr = 2e-3, .weight_decay = 0}, .ema = {.decay = 0.99, .warmup = true}});
     const LatentBatch<float> batch{clip.x0, clip.first, clip.twin, {"open the drawer"}};
     const auto start = std::chrono::steady_clock::now();
@@ -113,7 +102,7 @@ TEST(Sampler, TheSameSeedGivesTheSameBitsAndAnotherSeedAnotherClip) {
   fec::testing::with_threads(1, [&] {
     const Clip clip = make_clip();
     Generator init(3);
-    VideoUNet<float> net(small(), init);
+    VideoUNet<float> net(tiny_video_unet(), init);
     auto run = [&](std::uint64_t seed, const SamplerOptions& so) {
       Generator g(seed);
       return sample_latents(net, clip.first, clip.twin, {"open the drawer"}, g, so);
@@ -129,7 +118,7 @@ TEST(Sampler, TheSameSeedGivesTheSameBitsAndAnotherSeedAnotherClip) {
     // Guidance above 1 runs the null-prompt pass and changes the result.
     EXPECT_FALSE(identical(run(1, {.steps = 5}), run(1, {.steps = 5, .guidance_scale = 3.0})));
     // A backbone-only model samples from `frames`.
-    VideoUNet<float> alone(small(false), init);
+    VideoUNet<float> alone(tiny_video_unet(false), init);
     Generator g(1);
     const Tensor<float> b = sample_latents(alone, clip.first, Tensor<float>(), {"open the drawer"}, g,
                                            {.steps = 3, .frames = 3});
@@ -140,7 +129,7 @@ TEST(Sampler, TheSameSeedGivesTheSameBitsAndAnotherSeedAnotherClip) {
 TEST(Sampler, RefusesBadArgumentsBeforeDrawing) {
   const Clip clip = make_clip();
   Generator init(3), gen(8);
-  VideoUNet<float> net(small(), init);
+  VideoUNet<float> net(tiny_video_unet(), init);
   const Generator before = gen;
   auto call = [&](const Tensor<float>& first, const Tensor<float>& twin, const SamplerOptions& so,
                   std::vector<std::string> prompts = {"open the drawer"}) {
@@ -164,7 +153,7 @@ TEST(Sampler, RefusesBadArgumentsBeforeDrawing) {
   EXPECT_TRUE(throws_with<ShapeError>(call(Tensor<float>::zeros({1, 2, 5, 8}), Tensor<float>::zeros({1, 2, 4, 5, 8}), {}),
                                       {"divisible by 2", "h=5"}));
   EXPECT_TRUE(throws_with<ValueError>(call(clip.first, clip.twin, {}, {"a", "b"}), {"2 prompts for a batch of 1"}));
-  VideoUNet<float> alone(small(false), init);
+  VideoUNet<float> alone(tiny_video_unet(false), init);
   EXPECT_TRUE(throws_with<ValueError>([&] { sample_latents(alone, clip.first, clip.twin, {"a"}, gen); },
                                       {"no context branch"}));
   EXPECT_TRUE(throws_with<ValueError>([&] { sample_latents(alone, clip.first, Tensor<float>(), {"a"}, gen); },

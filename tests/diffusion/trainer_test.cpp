@@ -13,6 +13,7 @@
 
 #include "fec/diffusion/trainer.hpp"
 #include "fec/nn/module.hpp"
+#include "diffusion/tiny_video_unet.hpp"
 #include "support/expect_error.hpp"
 #include "support/threads.hpp"
 
@@ -31,20 +32,8 @@ using fec::diffusion::LatentBatch;
 using fec::diffusion::VideoUNet;
 using fec::diffusion::VideoUNetOptions;
 using fec::testing::throws_with;
+using fec::testing::tiny_video_unet;
 
-VideoUNetOptions tiny(bool branch = true) {
-  VideoUNetOptions o;
-  o.latent_channels = 2;
-  o.channels = {8, 16};
-  o.attention_levels = {1};
-  o.norm_groups = 4;
-  o.head_dim = 8;
-  o.use_branch = branch;
-  o.text.dim = 16;
-  o.text.heads = 2;
-  o.text.layers = 1;
-  return o;
-}
 
 LatentBatch<float> random_batch(Generator& g, index_t n = 2, bool twin = true) {
   LatentBatch<float> b;
@@ -95,7 +84,7 @@ TEST(DiffusionTrainer, ResumeFromACheckpointReproducesTheUninterruptedRunBitwise
     const DiffusionTrainerOptions opt{.adamw = {.lr = 1e-3}, .ema = {.decay = 0.9}};
     // Uninterrupted: 6 steps.
     Generator init(1), gen_a(7);
-    VideoUNet<float> net_a(tiny(), init);
+    VideoUNet<float> net_a(tiny_video_unet(), init);
     DiffusionTrainer<float> a(net_a, opt);
     const auto res = a.train(source, gen_a, {.steps = 6, .progress = false});
     EXPECT_EQ(res.steps_taken, 6);
@@ -105,17 +94,17 @@ TEST(DiffusionTrainer, ResumeFromACheckpointReproducesTheUninterruptedRunBitwise
     const auto path = temp_path("resume.ckpt");
     {
       Generator init_b(1), gen_b(7);
-      VideoUNet<float> net_b(tiny(), init_b);
+      VideoUNet<float> net_b(tiny_video_unet(), init_b);
       DiffusionTrainer<float> b(net_b, opt);
       b.train(source, gen_b, {.steps = 3, .checkpoint = path, .checkpoint_every = 2, .progress = false});
     }
     Generator init_c(99), gen_c(12345);
-    VideoUNet<float> net_c(tiny(), init_c);
+    VideoUNet<float> net_c(tiny_video_unet(), init_c);
     DiffusionTrainer<float> c(net_c, opt);
     EXPECT_FALSE(same_params(net_a, net_c));
     {  // A checkpoint that does not fit (a model without the branch) changes nothing.
       Generator init_d(4), gen_d(8);
-      VideoUNet<float> net_d(tiny(false), init_d);
+      VideoUNet<float> net_d(tiny_video_unet(false), init_d);
       DiffusionTrainer<float> d(net_d, opt);
       const auto snap = snapshot(net_d);
       EXPECT_THROW(d.load_checkpoint(path, gen_d), ValueError);
@@ -149,7 +138,7 @@ TEST(DiffusionTrainer, X0WeightedLossEqualsTheVLossUnderVPredictionOnly) {
     const LatentBatch<float> batch = random_batch(data, 4);
     auto first_loss = [&](DiffusionLoss loss, fec::diffusion::PredictionType type) {
       Generator init(5), gen(6);
-      VideoUNet<float> net(tiny(), init);
+      VideoUNet<float> net(tiny_video_unet(), init);
       DiffusionTrainer<float> t(net, {.prediction_type = type, .loss = loss});
       return t.step(batch, gen).loss;
     };
@@ -169,7 +158,7 @@ TEST(DiffusionTrainer, DropoutsReplaceTheFirstFrameByZerosAndThePromptByTheNullP
     const LatentBatch<float> batch = random_batch(data, 3);
     auto loss_of = [&](const LatentBatch<float>& b, double first_drop, double prompt_drop) {
       Generator init(5), gen(6);
-      VideoUNet<float> net(tiny(), init);
+      VideoUNet<float> net(tiny_video_unet(), init);
       DiffusionTrainer<float> t(net, {.first_frame_noise = false, .first_frame_dropout = first_drop,
                                       .prompt_dropout = prompt_drop});
       return t.step(b, gen).loss;
@@ -189,7 +178,7 @@ TEST(DiffusionTrainer, DropoutsReplaceTheFirstFrameByZerosAndThePromptByTheNullP
 TEST(DiffusionTrainer, NonFiniteLossThrowsNamingStepAndParameterAndChangesNothing) {
   fec::testing::with_threads(1, [&] {
     Generator init(5), gen(6), data(3);
-    VideoUNet<float> net(tiny(), init);
+    VideoUNet<float> net(tiny_video_unet(), init);
     DiffusionTrainer<float> t(net, {});
     t.step(random_batch(data), gen);  // one good step first: the error must say step 2
     LatentBatch<float> bad = random_batch(data);
@@ -211,7 +200,7 @@ TEST(DiffusionTrainer, NonFiniteLossThrowsNamingStepAndParameterAndChangesNothin
 TEST(DiffusionTrainer, NonFiniteLossIsSkippedAndCountedWhenAsked) {
   fec::testing::with_threads(1, [&] {
     Generator init(5), gen(6), data(3);
-    VideoUNet<float> net(tiny(), init);
+    VideoUNet<float> net(tiny_video_unet(), init);
     DiffusionTrainer<float> t(net, {.first_frame_dropout = 0, .skip_non_finite = true});
     LatentBatch<float> bad = random_batch(data);
     bad.first.data()[0] = std::numeric_limits<float>::infinity();
@@ -233,7 +222,7 @@ TEST(DiffusionTrainer, NonFiniteLossIsSkippedAndCountedWhenAsked) {
 
 TEST(DiffusionTrainer, RefusesBadBatchesBeforeDrawingAnything) {
   Generator init(5), gen(6), data(3);
-  VideoUNet<float> net(tiny(), init);
+  VideoUNet<float> net(tiny_video_unet(), init);
   DiffusionTrainer<float> t(net, {});
   const Generator before = gen;
   auto with = [&](auto edit) {
@@ -264,7 +253,7 @@ TEST(DiffusionTrainer, RefusesBadBatchesBeforeDrawingAnything) {
                gen);
       },
       {"divisible by 2", "h=3"}));
-  VideoUNet<float> alone(tiny(false), init);
+  VideoUNet<float> alone(tiny_video_unet(false), init);
   DiffusionTrainer<float> ta(alone, {});
   EXPECT_TRUE(throws_with<ValueError>([&] { ta.step(random_batch(data), gen); }, {"no context branch"}));
   Generator g2 = before;

@@ -21,6 +21,7 @@
 #include "fec/io/state_dict.hpp"
 #include "fec/ops/loss.hpp"
 #include "fec/optim/adam.hpp"
+#include "diffusion/tiny_video_unet.hpp"
 #include "support/expect_error.hpp"
 #include "support/fixtures.hpp"
 #include "support/threads.hpp"
@@ -42,22 +43,8 @@ using fec::diffusion::VideoUNet;
 using fec::diffusion::VideoUNetOptions;
 using fec::diffusion::WordTokenizer;
 using fec::testing::throws_with;
+using fec::testing::tiny_video_unet;
 
-// A small model: C = 2, two levels of widths 8 and 16, attention at level 1 and in the mid block.
-VideoUNetOptions tiny(bool branch = true, index_t branch_levels = 1) {
-  VideoUNetOptions o;
-  o.latent_channels = 2;
-  o.channels = {8, 16};
-  o.attention_levels = {1};
-  o.norm_groups = 4;
-  o.head_dim = 8;
-  o.use_branch = branch;
-  o.branch_levels = branch_levels;
-  o.text.dim = 16;
-  o.text.heads = 2;
-  o.text.layers = 1;
-  return o;
-}
 
 Tensor<float> timesteps(std::vector<float> v) {
   Tensor<float> t = Tensor<float>::empty({static_cast<index_t>(v.size())});
@@ -92,7 +79,7 @@ int perturb(M& model, const std::string& part, Generator& gen) {
 
 TEST(VideoUNet, OutputHasTheLatentShapeForAnyFrameCount) {
   Generator gen(1);
-  const VideoUNet<float> net(tiny(), gen);
+  const VideoUNet<float> net(tiny_video_unet(), gen);
   const auto text = net.encode_text({"open the drawer", "turn on the green light"});
   for (index_t frames : {1, 3, 5}) {
     const Var<float> noisy(fec::randn<float>({2, 2, frames, 4, 6}, gen));
@@ -131,7 +118,7 @@ TEST(VideoUNet, ImageToVideoInputPadsTheFirstFrameWithZerosOverTime) {
 TEST(VideoUNet, BranchAddsExactlyNothingAtInitialisation) {
   for (index_t levels : {1, 2}) {
     Generator gen(3);
-    VideoUNet<float> net(tiny(true, levels), gen);
+    VideoUNet<float> net(tiny_video_unet(true, levels), gen);
     const auto text = net.encode_text({"push the sliding door to the left side"});
     const Var<float> x(fec::randn<float>({1, 4, 3, 4, 4}, gen)), bx(fec::randn<float>({1, 4, 3, 4, 4}, gen));
     const Tensor<float> t = timesteps({500});
@@ -146,7 +133,7 @@ TEST(VideoUNet, BranchAddsExactlyNothingAtInitialisation) {
 
 TEST(VideoUNet, ThePromptReachesTheOutput) {
   Generator gen(13);
-  const VideoUNet<float> net(tiny(), gen);
+  const VideoUNet<float> net(tiny_video_unet(), gen);
   const Var<float> x(fec::randn<float>({1, 4, 2, 4, 4}, gen));
   const Tensor<float> t = timesteps({300});
   const Tensor<float> a = net.forward(x, t, net.encode_text({"open the drawer"})).value();
@@ -168,7 +155,7 @@ TEST(VideoUNet, TemporalConvBlockIsTheIdentityAtInitialisation) {
   }
   // Inside the model too: the temporal blocks' last convs start at zero.
   Generator gen(5);
-  const VideoUNet<float> net(tiny(), gen);
+  const VideoUNet<float> net(tiny_video_unet(), gen);
   int zero_convs = 0;
   for (const auto& [name, p] : fec::nn::named_parameters<float>(net))
     if (name.find("temporal.conv2") != std::string::npos) {
@@ -180,7 +167,7 @@ TEST(VideoUNet, TemporalConvBlockIsTheIdentityAtInitialisation) {
 
 TEST(VideoUNet, GradientsReachEveryParameter) {
   Generator gen(6);
-  VideoUNet<float> net(tiny(true, 2), gen);
+  VideoUNet<float> net(tiny_video_unet(true, 2), gen);
   // At initialisation the zero convs block the gradient of what lies before them (the
   // temporal blocks' first convs, the whole branch); give them values first.
   perturb(net, "temporal.conv2", gen);
@@ -202,7 +189,7 @@ TEST(VideoUNet, GradientsReachEveryParameter) {
 
 TEST(VideoUNet, StateDictNamesAndSafetensorsRoundTrip) {
   Generator gen(7);
-  const VideoUNet<float> a(tiny(), gen);
+  const VideoUNet<float> a(tiny_video_unet(), gen);
   const auto dict = fec::nn::state_dict<float>(a);
   for (const char* key :
        {"time.linear_1.weight", "time.linear_2.bias", "conv_in.weight", "down.0.res.conv1.weight",
@@ -220,13 +207,13 @@ TEST(VideoUNet, StateDictNamesAndSafetensorsRoundTrip) {
   EXPECT_TRUE(same(dict.at("branch.conv_in.weight"), dict.at("conv_in.weight")));
 
   Generator gen2(8);
-  const VideoUNet<float> plain(tiny(false), gen2);
+  const VideoUNet<float> plain(tiny_video_unet(false), gen2);
   for (const auto& [name, t] : fec::nn::state_dict<float>(plain)) EXPECT_NE(name.rfind("branch.", 0), 0u) << name;
 
   const auto path = std::filesystem::temp_directory_path() / ("fec_video_unet_" + std::to_string(::getpid()) +
                                                               ".safetensors");
   fec::io::save_state_dict<float>(path, a);
-  VideoUNet<float> b(tiny(), gen2);  // other weights
+  VideoUNet<float> b(tiny_video_unet(), gen2);  // other weights
   const auto text = a.encode_text({"open the cabinet door"});
   const Var<float> x(fec::randn<float>({1, 4, 2, 4, 4}, gen));
   const Tensor<float> t = timesteps({250});
@@ -288,7 +275,7 @@ TEST(TextEncoder, EmptyAndDroppedPromptsAreTheNullTokenAndPaddingIsMasked) {
 
 TEST(VideoUNet, RefusesInputsThatDoNotMatchTheModel) {
   Generator gen(10);
-  const VideoUNet<float> net(tiny(), gen);
+  const VideoUNet<float> net(tiny_video_unet(), gen);
   const auto text = net.encode_text({"open the drawer"});
   const Tensor<float> t = timesteps({1});
   auto in = [&](Shape s) { return Var<float>(Tensor<float>::zeros(s)); };
@@ -309,7 +296,7 @@ TEST(VideoUNet, RefusesInputsThatDoNotMatchTheModel) {
   EXPECT_TRUE(throws_with<ShapeError>([&] { image_to_video_input(in({1, 2, 3, 4, 4}), in({1, 2, 4, 2})); },
                                       {"image_to_video_input()", "[1, 2, 4, 4]", "[1, 2, 4, 2]"}));
   Generator gen2(11);
-  const VideoUNet<float> plain(tiny(false), gen2);
+  const VideoUNet<float> plain(tiny_video_unet(false), gen2);
   EXPECT_TRUE(throws_with<ValueError>(
       [&] { plain.forward(in({1, 4, 2, 4, 4}), t, plain.encode_text({"x"}), in({1, 4, 2, 4, 4})); },
       {call, "no branch", "use_branch = false"}));
@@ -320,7 +307,7 @@ TEST(VideoUNet, RefusesInputsThatDoNotMatchTheModel) {
     };
   };
   auto with = [](auto f) {
-    VideoUNetOptions o = tiny();
+    VideoUNetOptions o = tiny_video_unet();
     f(o);
     return o;
   };
@@ -386,7 +373,7 @@ TEST(VideoUNet, MatchesThePyTorchReference) {
 TEST(VideoUNet, OverfitsOneClip) {
   using fec::diffusion::NoiseSchedule;
   Generator gen(12);
-  VideoUNet<float> net(tiny(), gen);
+  VideoUNet<float> net(tiny_video_unet(), gen);
   const NoiseSchedule sched({.beta_start = 0.00085, .beta_end = 0.012,
                              .beta_schedule = fec::diffusion::BetaSchedule::scaled_linear,
                              .rescale_zero_terminal_snr = true});
