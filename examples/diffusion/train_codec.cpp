@@ -23,6 +23,8 @@
 #include <fec/io/checkpoint.hpp>
 #include <fec/io/state_dict.hpp>
 #include <kitchen/dataset.hpp>
+
+#include "kitchen_codec.hpp"
 #include <nlohmann/json.hpp>
 
 namespace {
@@ -50,27 +52,6 @@ void collect(FrameSet& set, std::uint64_t seed0, int episodes, int stride, int s
     }
 }
 
-Tensor<float> to_tensor(const std::vector<Image>& images) {
-  const int w = images.front().width, h = images.front().height;
-  Tensor<float> t = Tensor<float>::empty({static_cast<index_t>(images.size()), 3, h, w});
-  float* d = t.data();
-  for (const Image& img : images)
-    for (int c = 0; c < 3; ++c)
-      for (int p = 0; p < w * h; ++p) *d++ = static_cast<float>(img.rgb[static_cast<std::size_t>(3 * p + c)]) / 255.0f;
-  return t;
-}
-
-Image to_image(const Tensor<float>& chw) {
-  const int h = static_cast<int>(chw.size(1)), w = static_cast<int>(chw.size(2));
-  Image img{w, h, std::vector<std::uint8_t>(static_cast<std::size_t>(3 * w * h))};
-  for (int c = 0; c < 3; ++c)
-    for (int p = 0; p < w * h; ++p) {
-      const float v = std::clamp(chw.data()[c * w * h + p], 0.0f, 1.0f);
-      img.rgb[static_cast<std::size_t>(3 * p + c)] = static_cast<std::uint8_t>(std::lround(v * 255.0f));
-    }
-  return img;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -78,8 +59,7 @@ int main(int argc, char** argv) {
   std::string out = "codec_run", loss = "l1", checkpoint;
   int size = 64, episodes = 8, heldout = 1, stride = 4, threads = 1;
   std::uint64_t seed = 0;
-  diffusion::LatentAutoencoderOptions mo{
-      .base_channels = 16, .channel_mult = {1, 2, 4}, .mid_block = false, .latent_channels = 8};
+  diffusion::LatentAutoencoderOptions mo = examples::kitchen_codec_options();
   diffusion::AutoencoderTrainOptions to{.steps = 2000, .batch_size = 8};
   bool resume = false, eval_only = false;
   app.add_option("--out", out, "output directory");
@@ -89,13 +69,7 @@ int main(int argc, char** argv) {
   app.add_option("--stride", stride, "keep every stride-th step of an episode")->check(CLI::Range(1, 100));
   app.add_option("--threads", threads, "worker threads")->check(CLI::Range(1, 64));
   app.add_option("--seed", seed, "initialisation and batch seed");
-  app.add_option("--base-channels", mo.base_channels, "channels of the first level");
-  app.add_option("--channel-mult", mo.channel_mult, "channel multiplier per level (levels = its size - 1)");
-  app.add_option("--layers", mo.layers_per_block, "residual blocks per level");
-  app.add_option("--latent-channels", mo.latent_channels, "latent channels");
-  app.add_option("--groups", mo.groups, "GroupNorm groups");
-  app.add_flag("--kl", mo.kl, "KL-regularised (mean and log-variance)");
-  app.add_flag("--mid", mo.mid_block, "add the mid blocks (two residual blocks at the lowest resolution)");
+  examples::add_codec_options(app, mo);
   app.add_option("--steps", to.steps, "optimizer steps");
   app.add_option("--batch", to.batch_size, "frames per batch");
   app.add_option("--lr", to.lr, "peak learning rate (AdamW, warm-up + cosine)");
@@ -107,7 +81,7 @@ int main(int argc, char** argv) {
   app.add_flag("--eval-only", eval_only, "no training: evaluate the model of the checkpoint");
   CLI11_PARSE(app, argc, argv);
   try {
-    mo.downsample_levels = static_cast<index_t>(mo.channel_mult.size()) - 1;
+    examples::finish_codec_options(mo);
     to.loss = loss == "l1" ? diffusion::ReconstructionLoss::l1 : diffusion::ReconstructionLoss::mse;
     to.checkpoint = checkpoint.empty() ? std::filesystem::path(out) / "checkpoint.safetensors" : std::filesystem::path(checkpoint);
     to.checkpoint_every = 500;
@@ -120,7 +94,7 @@ int main(int argc, char** argv) {
     FrameSet train, test;
     collect(train, 0, episodes, stride, size);
     collect(test, 1000, heldout, stride, size);
-    const Tensor<float> train_x = to_tensor(train.images), test_x = to_tensor(test.images);
+    const Tensor<float> train_x = kitchen::images_to_tensor(train.images), test_x = kitchen::images_to_tensor(test.images);
     const double render_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::printf("frames: %lld train (%d episodes x 10 tasks), %lld held out (%d x 10), %dx%d, rendered in %.1f s\n",
                 static_cast<long long>(train_x.size(0)), episodes, static_cast<long long>(test_x.size(0)), heldout, size,
@@ -145,8 +119,8 @@ int main(int argc, char** argv) {
     // Frames alternate robot / robot-free (collect()): the two views apart.
     std::vector<Image> test_robot, test_free;
     for (std::size_t i = 0; i < test.images.size(); ++i) (i % 2 == 0 ? test_robot : test_free).push_back(test.images[i]);
-    const auto m_robot = diffusion::reconstruction_metrics(model, to_tensor(test_robot));
-    const auto m_free = diffusion::reconstruction_metrics(model, to_tensor(test_free));
+    const auto m_robot = diffusion::reconstruction_metrics(model, kitchen::images_to_tensor(test_robot));
+    const auto m_free = diffusion::reconstruction_metrics(model, kitchen::images_to_tensor(test_free));
     std::printf("trained %lld steps (from %lld) in %.1f s, loss %.5f; scaling_factor %.4f\n",
                 static_cast<long long>(r.steps), static_cast<long long>(r.start_step), r.seconds, r.final_loss, scale);
     std::printf("held-out PSNR %.2f dB (pooled MSE), %.2f dB (mean over frames); with the arm %.2f, robot-free %.2f; "
@@ -172,8 +146,8 @@ int main(int argc, char** argv) {
           const index_t i = idx[static_cast<std::size_t>(r0 * cols + c)];
           const Tensor<float> x = test_x.narrow0(i, 1);
           const Tensor<float> y = model.reconstruct(Var<float>(x)).value();
-          orig.push_back(to_image(x.select0(0)));
-          rec.push_back(to_image(y.select0(0)));
+          orig.push_back(kitchen::tensor_to_image(x.select0(0)));
+          rec.push_back(kitchen::tensor_to_image(y.select0(0)));
         }
         grid.push_back(orig);
         grid.push_back(rec);

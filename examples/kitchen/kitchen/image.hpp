@@ -105,4 +105,22 @@ Tensor<T> images_to_tensor(const std::vector<Image>& images) {
   return t;
 }
 
+/// The inverse of images_to_tensor() for one frame: [3, H, W] (or [1, 3, H, W]) in [0, 1]
+/// -> an image, values clamped to [0, 1] and rounded to 8 bits.
+template <std::floating_point T = float>
+Image tensor_to_image(const Tensor<T>& chw) {
+  const bool batched = chw.dim() == 4 && chw.size(0) == 1;
+  FEC_CHECK((chw.dim() == 3 || batched) && chw.size(batched ? 1 : 0) == 3, ShapeError,
+            "tensor_to_image(): expected [3, H, W] or [1, 3, H, W], got ", to_string(chw.shape()));
+  const Tensor<T>& x = chw;  // storage is always contiguous
+  const int h = static_cast<int>(x.size(x.dim() - 2)), w = static_cast<int>(x.size(x.dim() - 1));
+  Image img{w, h, std::vector<std::uint8_t>(static_cast<std::size_t>(3) * w * h)};
+  for (int c = 0; c < 3; ++c)
+    for (int i = 0; i < w * h; ++i) {
+      const double v = std::clamp(static_cast<double>(x.data()[c * w * h + i]), 0.0, 1.0);
+      img.rgb[static_cast<std::size_t>(3 * i + c)] = static_cast<std::uint8_t>(std::lround(v * 255.0));
+    }
+  return img;
+}
+
 }  // namespace fec::kitchen

@@ -4,8 +4,9 @@
 //   bar.update(done, "loss 0.0123");   // redraws at most every 0.1 s
 //   bar.finish("loss 0.0120");
 //
-// On a terminal it redraws one line with '\r'; otherwise (a log file, CI) it prints only the
-// finished line, so logs stay one line per bar. The rate is items per second since the start.
+// On a terminal it redraws one line with '\r'; otherwise (a log file, CI) it prints a plain
+// line at most every `log_interval` seconds (60 by default, so a bar shorter than that is one
+// line in a log) and the finished line. The rate is items per second since the start.
 #pragma once
 
 #include <chrono>
@@ -18,17 +19,22 @@ namespace fec {
 
 class ProgressBar {
  public:
-  ProgressBar(std::string label, long total, std::FILE* out = stderr, bool enabled = true)
+  ProgressBar(std::string label, long total, std::FILE* out = stderr, bool enabled = true, double log_interval = 60.0)
       : label_(std::move(label)), total_(total > 0 ? total : 1), out_(out), enabled_(enabled && out != nullptr),
-        tty_(enabled_ && ::isatty(::fileno(out)) != 0), start_(clock::now()), last_draw_(start_) {}
+        tty_(enabled_ && ::isatty(::fileno(out)) != 0), log_interval_(log_interval), start_(clock::now()),
+        last_draw_(start_) {}
 
   /// `done` of `total` items finished; `status` is shown after the bar (e.g. the loss).
   void update(long done, std::string_view status = {}) {
-    if (!tty_) return;
+    if (!enabled_ || finished_) return;
     const auto now = clock::now();
-    if (done < total_ && now - last_draw_ < std::chrono::milliseconds(100)) return;
+    if (tty_) {
+      if (done < total_ && now - last_draw_ < std::chrono::milliseconds(100)) return;
+    } else if (done >= total_ || std::chrono::duration<double>(now - last_draw_).count() < log_interval_) {
+      return;  // a log line per interval; the last one is finish()'s
+    }
     last_draw_ = now;
-    draw(done, status, false);
+    draw(done, status, !tty_);
   }
 
   /// Prints the final line (on a terminal, over the bar) and ends it.
@@ -61,6 +67,7 @@ class ProgressBar {
   long total_;
   std::FILE* out_;
   bool enabled_, tty_;
+  double log_interval_;
   bool finished_ = false;
   clock::time_point start_, last_draw_;
 };
