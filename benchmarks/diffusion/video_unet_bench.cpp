@@ -4,14 +4,31 @@
 // architecture written with libtorch:
 //   DenoiseStep: one U-Net evaluation at batch 1, no gradient, backbone + context branch
 //                (one DDIM step's model call without guidance);
-//   TrainStep:   batch 4, forward + MSE against a v target + backward (no optimizer step).
-// Both sides take precomputed text tokens (the prompt encoder runs once per clip, not per
-// step, and is excluded): fec's from its TextEncoder under no-grad, torch's random [N, 7, 64].
+//   TrainStep:   batch 4, forward + MSE against a v target + backward (no optimizer step);
+//                counters: peak_MiB, the bytes the step holds at its peak above what was live
+//                before it (fec: the allocator's peak-byte counter; torch has none on CPU, so
+//                its row shows 0), and rss_MiB, the process's peak RSS during the first step
+//                above the RSS before it (VmHWM after a reset through /proc/self/clear_refs,
+//                with the cached free memory of both allocators released first), for both;
+//   Generate:    a whole 20-step generation in latent space at batch 1: x_T drawn, then 20
+//                DDIM steps (trailing spacing, v-prediction, zero-terminal SNR, eta 0), each a
+//                U-Net evaluation with the branch and the DDIM update; no guidance. fec runs
+//                diffusion::sample_latents (which encodes the prompt once, included); torch the
+//                same loop with the same coefficients. Decoding the latents (the codec) is not
+//                in it: fec_train_vdm reports the time per clip with decoding.
+// Both sides of Denoise/TrainStep take precomputed text tokens (the prompt encoder runs once
+// per clip, not per step, and is excluded): fec's from its TextEncoder under no-grad, torch's
+// random [N, 7, 64].
 #include "support/bench_main.hpp"
 
+#include <malloc.h>
+
 #include <cmath>
+#include <fstream>
+#include <string>
 
 #include "fec/core.hpp"
+#include "fec/diffusion/sampler.hpp"
 #include "fec/diffusion/video_unet.hpp"
 #include "fec/ops/loss.hpp"
 
@@ -20,6 +37,30 @@ namespace {
 constexpr int64_t kC = 4, kFrames = 16, kSize = 16, kTrainBatch = 4, kTextLen = 7, kTextDim = 64;
 
 fec::diffusion::VideoUNetOptions options() { return {}; }  // the defaults, which the torch side mirrors
+
+/// A /proc/self/status field in kB (VmRSS, VmHWM); -1 where there is none.
+double proc_status_kb(const std::string& field) {
+  std::ifstream f("/proc/self/status");
+  for (std::string line; std::getline(f, line);)
+    if (line.rfind(field + ":", 0) == 0) return std::stod(line.substr(field.size() + 1));
+  return -1;
+}
+
+/// Peak RSS in MiB that `step` adds above the RSS before it (VmHWM reset by clear_refs 5).
+/// Freed memory that fec's buffer cache and glibc's malloc keep is handed back first, so the
+/// step has to get its memory from the system and every repetition measures the same thing.
+template <class F>
+double rss_growth_mib(F&& step) {
+  fec::release_cached_buffers();
+  ::malloc_trim(0);
+  std::ofstream("/proc/self/clear_refs") << "5";
+  const double before = proc_status_kb("VmRSS");
+  step();
+  const double peak = proc_status_kb("VmHWM");
+  return before < 0 || peak < 0 ? -1 : (peak - before) / 1024.0;
+}
+
+constexpr int64_t kSampleSteps = 20;
 
 std::vector<std::string> prompts(int64_t n) {
   return std::vector<std::string>(static_cast<std::size_t>(n), "push the handle to close the drawer");  // 7 words
@@ -40,6 +81,14 @@ void fec_step(benchmark::State& state, int64_t batch, bool train) {
   for (int64_t i = 0; i < batch; ++i) t.data()[i] = float(100 + 200 * i);
   auto params = fec::nn::parameters<float>(net);
   if (train) {
+    auto one_step = [&] {
+      for (auto& p : params) p.zero_grad();
+      fec::mse_loss(net.forward(x, t, text, bx), v).backward();
+    };
+    fec::reset_peak_memory();
+    const double live = double(fec::memory_stats().live_bytes);
+    state.counters["rss_MiB"] = rss_growth_mib(one_step);
+    state.counters["peak_MiB"] = (double(fec::memory_stats().peak_bytes) - live) / (1024.0 * 1024.0);
     for (auto _ : state) {
       for (auto& p : params) p.zero_grad();
       fec::mse_loss(net.forward(x, t, text, bx), v).backward();
@@ -56,6 +105,19 @@ void fec_step(benchmark::State& state, int64_t batch, bool train) {
 }
 
 void BM_VideoUNetDenoiseStep_Fec(benchmark::State& state) { fec_step(state, 1, false); }
+
+void BM_VideoUNetGenerate_Fec(benchmark::State& state) {
+  fec::Generator g(0);
+  fec::diffusion::VideoUNet<float> net(options(), g);
+  const fec::Tensor<float> first = fec::randn<float>({1, kC, kSize, kSize}, g);
+  const fec::Tensor<float> twin = fec::randn<float>({1, kC, kFrames, kSize, kSize}, g);
+  for (auto _ : state) {
+    fec::Generator sg(1);
+    const auto z = fec::diffusion::sample_latents(net, first, twin, prompts(1), sg, {.steps = kSampleSteps});
+    benchmark::DoNotOptimize(z.data());
+  }
+}
+BENCHMARK(BM_VideoUNetGenerate_Fec)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_VideoUNetDenoiseStep_Fec)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
 void BM_VideoUNetTrainStep_Fec(benchmark::State& state) { fec_step(state, kTrainBatch, true); }
 BENCHMARK(BM_VideoUNetTrainStep_Fec)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
@@ -290,6 +352,11 @@ void torch_step(benchmark::State& state, int64_t batch, bool train) {
   auto t = torch::empty({batch});
   for (int64_t i = 0; i < batch; ++i) t[i] = float(100 + 200 * i);
   if (train) {
+    state.counters["rss_MiB"] = rss_growth_mib([&] {
+      net->zero_grad();
+      torch::mse_loss(net->forward(x, t, text, mask, bx), v).backward();
+    });
+    state.counters["peak_MiB"] = 0;  // no CPU allocator counter in libtorch: rss_MiB is its figure
     for (auto _ : state) {
       net->zero_grad();
       torch::mse_loss(net->forward(x, t, text, mask, bx), v).backward();
@@ -305,6 +372,35 @@ void torch_step(benchmark::State& state, int64_t batch, bool train) {
 }
 
 void BM_VideoUNetDenoiseStep_Torch(benchmark::State& state) { torch_step(state, 1, false); }
+
+void BM_VideoUNetGenerate_Torch(benchmark::State& state) {
+  torch::manual_seed(0);
+  TVideoUNet net;
+  torch::NoGradGuard ng;
+  const auto first = torch::randn({1, kC, kSize, kSize});
+  const auto twin = torch::randn({1, kC, kFrames, kSize, kSize});
+  const auto text = torch::randn({1, kTextLen, kTextDim}), mask = torch::zeros({1, 1, 1, kTextLen});
+  // The same DDIM coefficients as fec's sampler (trailing, v-prediction, zero-terminal SNR).
+  fec::diffusion::DDIMScheduler ddim(fec::diffusion::paper_ddim());
+  ddim.set_timesteps(kSampleSteps);
+  const auto& ab = ddim.schedule().alphas_cumprod();
+  const int64_t stride = ddim.num_train_timesteps() / kSampleSteps;
+  auto first_padded = torch::zeros({1, kC, kFrames, kSize, kSize});
+  first_padded.select(2, 0).copy_(first);
+  for (auto _ : state) {
+    auto x = torch::randn({1, kC, kFrames, kSize, kSize});
+    for (const int64_t step_t : ddim.timesteps()) {
+      const auto t = torch::full({1}, float(step_t));
+      const auto v = net->forward(torch::cat({x, first_padded}, 1), t, text, mask, torch::cat({x, twin}, 1));
+      const double a = ab[size_t(step_t)], prev = step_t - stride >= 0 ? ab[size_t(step_t - stride)] : 1.0;
+      const auto x0 = std::sqrt(a) * x - std::sqrt(1 - a) * v;
+      const auto eps = std::sqrt(a) * v + std::sqrt(1 - a) * x;
+      x = std::sqrt(prev) * x0 + std::sqrt(1 - prev) * eps;
+    }
+    benchmark::DoNotOptimize(x.data_ptr());
+  }
+}
+BENCHMARK(BM_VideoUNetGenerate_Torch)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_VideoUNetDenoiseStep_Torch)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
 void BM_VideoUNetTrainStep_Torch(benchmark::State& state) { torch_step(state, kTrainBatch, true); }
 BENCHMARK(BM_VideoUNetTrainStep_Torch)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);

@@ -179,7 +179,7 @@ int main(int argc, char** argv) {
     const double render_s = seconds_since(t0);
     t0 = std::chrono::steady_clock::now();
     const std::vector<ClipLatents> train_lat = encode_clips(codec, train_clips, !no_branch);
-    const std::vector<ClipLatents> test_lat = encode_clips(codec, test_clips, !no_branch);
+    const std::vector<ClipLatents> test_lat = encode_clips(codec, test_clips, false);  // for the codec's ceiling
     const double encode_s = seconds_since(t0);
     std::printf("clips: %zu train (%d x 10 tasks), %zu held out (%d x 10), %d frames of %dx%d; rendered in %.1f s, "
                 "encoded in %.1f s; latents %s\n",
@@ -226,6 +226,7 @@ int main(int argc, char** argv) {
 
     trainer.ema().apply_to();
     io::save_state_dict<float>(dir / "unet.safetensors", unet);
+    const diffusion::RobotInpaintingPipeline<float> pipeline(codec, unet);
     std::map<std::string, Scores> per_task;
     Scores all;
     double gen_seconds = 0;
@@ -237,23 +238,16 @@ int main(int argc, char** argv) {
       const std::string task(kitchen::task_name(c.task));
       Generator sample_gen(seed * 1000003 + 17 + i);
       const auto ts = std::chrono::steady_clock::now();
-      const Tensor<float> first = first_latent(l.robot).reshape({1, co.latent_channels, l.robot.size(2), l.robot.size(3)});
-      const Tensor<float> twin = no_branch ? Tensor<float>() : l.twin.reshape({1, l.twin.size(0), l.twin.size(1), l.twin.size(2), l.twin.size(3)});
+      // Frames in, frames out: the pipeline encodes the first frame and the twin itself.
       diffusion::SamplerOptions s = so;
-      if (no_branch) s.frames = l.robot.size(1);
-      const Tensor<float> z = diffusion::sample_latents(unet, first, twin, {c.instruction}, sample_gen, s);
-      std::vector<Image> generated;
-      {
-        NoGradGuard no_grad;
-        generated = video_frames(codec.decode_video(Var<float>(z)).value());
-      }
+      if (no_branch) s.frames = frames;
+      const Tensor<float> video = pipeline.generate(
+          kitchen::images_to_tensor(std::vector<Image>{c.robot.front()}),
+          no_branch ? Tensor<float>() : video_tensor(c.twin), {c.instruction}, sample_gen, s);
+      const std::vector<Image> generated = video_frames(video);
       gen_seconds += seconds_since(ts);
-      std::vector<Image> reconstructed;
-      {
-        NoGradGuard no_grad;
-        const Tensor<float> lr = l.robot.reshape({1, l.robot.size(0), l.robot.size(1), l.robot.size(2), l.robot.size(3)});
-        reconstructed = video_frames(codec.decode_video(Var<float>(lr)).value());
-      }
+      const std::vector<Image> reconstructed = video_frames(pipeline.decode(
+          l.robot.reshape({1, l.robot.size(0), l.robot.size(1), l.robot.size(2), l.robot.size(3)})));
       const std::vector<Image> repeated(c.robot.size(), c.robot.front());
       Scores sc;
       sc.model = kitchen::clip_error(generated, c.robot, c.robot_mask);
