@@ -60,7 +60,7 @@ int main(int argc, char** argv) {
   int size = 64, episodes = 8, heldout = 1, stride = 4, threads = 1;
   std::uint64_t seed = 0;
   diffusion::LatentAutoencoderOptions mo = examples::kitchen_codec_options();
-  diffusion::AutoencoderTrainOptions to{.steps = 2000, .batch_size = 8};
+  diffusion::AutoencoderTrainOptions to{.steps = 4000, .batch_size = 8};
   bool resume = false, eval_only = false;
   app.add_option("--out", out, "output directory");
   app.add_option("--size", size, "frame width and height (a multiple of 4)")->check(CLI::Range(8, 256));

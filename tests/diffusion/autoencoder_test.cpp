@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -313,6 +314,38 @@ TEST(AutoencoderTrainer, ResumeRepeatsTheUninterruptedRun) {
   for (const auto& [name, t] : a) EXPECT_TRUE(same(t, b.at(name))) << name;
   // A run that was not resumed differs (the comparison can fail).
   EXPECT_FALSE(same(a.at("decoder.conv_out.weight"), fec::nn::state_dict<float>(first).at("decoder.conv_out.weight")));
+}
+
+TEST(AutoencoderTrainer, NonFiniteLossStopsNamingTheStepOrIsSkipped) {
+  OneThread one;
+  Tensor<float> x = toy_frames(4, 8);
+  x.data()[x.numel() - 1] = std::numeric_limits<float>::quiet_NaN();  // the last frame holds a NaN
+  x.mark_modified();
+  // Whole-set batches: step 1 sees the NaN. The error names the step and a parameter, and the
+  // weights are those from before the step.
+  Generator g(5);
+  LatentAutoencoder<float> ae(small(), g);
+  const auto before = fec::nn::state_dict<float>(ae);
+  EXPECT_TRUE(throws_with<ValueError>(
+      [&] { train_autoencoder(ae, x, {.steps = 3, .batch_size = 4, .warmup_steps = 0, .progress = false}, g); },
+      {"train_autoencoder()", "step 1", "non-finite loss", "non-finite gradient of parameter '",
+       "skip_non_finite"}));
+  for (const auto& [name, t] : fec::nn::state_dict<float>(ae)) EXPECT_TRUE(same(t, before.at(name))) << name;
+  // Skipping: batches of 2 over a permutation of 4 frames, so half the batches hold the NaN
+  // frame; those are skipped and counted, the others train, and the weights stay finite.
+  Generator g2(5);
+  LatentAutoencoder<float> ae2(small(), g2);
+  const AutoencoderTrainResult r = train_autoencoder(
+      ae2, x, {.steps = 8, .batch_size = 2, .warmup_steps = 0, .skip_non_finite = true, .progress = false}, g2);
+  EXPECT_EQ(r.steps, 8);
+  EXPECT_EQ(r.skipped, 4);
+  EXPECT_TRUE(std::isfinite(r.final_loss));
+  bool changed = false;
+  for (const auto& [name, t] : fec::nn::state_dict<float>(ae2)) {
+    for (float v : t.span()) EXPECT_TRUE(std::isfinite(v)) << name;
+    changed = changed || !same(t, before.at(name));
+  }
+  EXPECT_TRUE(changed);
 }
 
 TEST(AutoencoderTrainer, RefusesBadOptions) {

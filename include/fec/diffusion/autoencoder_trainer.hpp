@@ -8,6 +8,10 @@
 // weights (what evaluation and the returned model use when on), checkpoints every
 // `checkpoint_every` steps (model, optimizer, scheduler, EMA shadow, generator, step) and
 // resume from one, and a ProgressBar with the running loss.
+// Non-finite guard: a NaN or infinite loss or gradient throws a ValueError naming the step and
+// the first parameter whose gradient is not finite, before the optimizer, scheduler or EMA
+// move (the model keeps the previous step's weights); with `skip_non_finite` the batch is
+// skipped instead (no update; the learning-rate schedule moves on) and counted in `skipped`.
 #pragma once
 
 #include <algorithm>
@@ -24,6 +28,7 @@
 #include "fec/io/checkpoint.hpp"
 #include "fec/ops/loss.hpp"
 #include "fec/optim/adam.hpp"
+#include "fec/optim/clip_grad.hpp"
 #include "fec/optim/ema.hpp"
 #include "fec/optim/lr_scheduler.hpp"
 
@@ -45,13 +50,15 @@ struct AutoencoderTrainOptions {
   index_t checkpoint_every = 500;
   bool resume = false;           ///< continue from `checkpoint` when that file exists
   index_t stop_after = 0;        ///< > 0: return after this step (the schedule still spans `steps`)
+  bool skip_non_finite = false;  ///< skip and count non-finite steps instead of throwing
   bool progress = true;
 };
 
 struct AutoencoderTrainResult {
   index_t start_step = 0;        ///< > 0 after a resume
   index_t steps = 0;             ///< the step reached
-  double final_loss = std::numeric_limits<double>::quiet_NaN();  ///< mean loss of the last 50 steps
+  double final_loss = std::numeric_limits<double>::quiet_NaN();  ///< mean loss of the last 50 finite steps
+  index_t skipped = 0;           ///< steps of this call skipped for a non-finite loss or gradient
   double seconds = 0;
 };
 
@@ -125,6 +132,8 @@ AutoencoderTrainResult train_autoencoder(LatentAutoencoder<T>& model, const Tens
             f, ", got ", to_string(frames.shape()));
 
   std::vector<Var<T>> params = nn::parameters<T>(model);
+  std::vector<std::string> names;
+  for (auto& [name, var] : nn::named_parameters<T>(model)) names.push_back(name);
   optim::AdamW<T> adamw(params, {.lr = opt.lr, .weight_decay = opt.weight_decay});
   optim::WarmupCosineLR sched(adamw, {.warmup_steps = opt.warmup_steps, .total_steps = opt.steps, .min_lr = opt.min_lr});
   std::optional<optim::ExponentialMovingAverage<T>> ema;
@@ -190,7 +199,20 @@ AutoencoderTrainResult train_autoencoder(LatentAutoencoder<T>& model, const Tens
     if (q.has_variance() && opt.beta_kl > 0) loss = loss + q.kl() * static_cast<T>(opt.beta_kl);
     loss.backward();
     const double value = loss.item();
-    FEC_CHECK(std::isfinite(value), ValueError, call, ": step ", step + 1, ": the loss is ", value);
+    const index_t bad = optim::first_non_finite_grad(params);
+    if (!std::isfinite(value) || bad >= 0) {
+      adamw.zero_grad();
+      const std::string what =
+          (std::isfinite(value) ? std::string("loss is finite") : "non-finite loss " + std::to_string(value)) +
+          (bad >= 0 ? ", non-finite gradient of parameter '" + names[static_cast<std::size_t>(bad)] + "'" : "");
+      FEC_CHECK(opt.skip_non_finite, ValueError, call, ": step ", step + 1, ": ", what,
+                " (set skip_non_finite to skip such batches)");
+      ++result.skipped;
+      sched.step(adamw);
+      result.steps = step + 1;
+      if (!opt.checkpoint.empty() && ((step + 1) % opt.checkpoint_every == 0 || step + 1 == opt.steps)) save(step + 1);
+      continue;
+    }
     adamw.step();
     sched.step(adamw);
     if (ema) ema->update();
