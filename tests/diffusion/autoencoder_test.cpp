@@ -54,12 +54,6 @@ Tensor<float> toy_frames(index_t n, index_t s) {
   return t;
 }
 
-bool same(const Tensor<float>& a, const Tensor<float>& b) {
-  if (a.shape() != b.shape()) return false;
-  for (index_t i = 0; i < a.numel(); ++i)
-    if (a.data()[i] != b.data()[i]) return false;
-  return true;
-}
 
 TEST(LatentAutoencoder, ShapesFor4xAnd8x) {
   Generator gen(1);
@@ -177,7 +171,7 @@ TEST(LatentDistribution, KlAndSampleMatchHandComputation) {
   // Without a variance, the sample is the mean and the KL 0, and nothing is drawn.
   LatentDistribution<float> det{q.mean, {}};
   Generator g3(7);
-  EXPECT_TRUE(same(det.sample(g3).value(), q.mean.value()));
+  EXPECT_TRUE(fec::bitwise_equal(det.sample(g3).value(), q.mean.value()));
   EXPECT_EQ(g3(), Generator(7)());
   EXPECT_EQ(det.kl().item(), 0.0f);
 }
@@ -252,7 +246,7 @@ TEST(LatentAutoencoder, SafetensorsRoundTrip) {
   EXPECT_EQ(b.scaling_factor(), 0.25f);
   fec::NoGradGuard no_grad;
   const Var<float> x(frames(1, 8, 8, 13));
-  EXPECT_TRUE(same(a.reconstruct(x).value(), b.reconstruct(x).value()));
+  EXPECT_TRUE(fec::bitwise_equal(a.reconstruct(x).value(), b.reconstruct(x).value()));
 }
 
 /// Runs the enclosing test on one thread and restores the setting after. The fit's tensors are
@@ -311,9 +305,9 @@ TEST(AutoencoderTrainer, ResumeRepeatsTheUninterruptedRun) {
   EXPECT_EQ(r.start_step, 5);
   EXPECT_EQ(r.steps, 8);
   const auto a = fec::nn::state_dict<float>(straight), b = fec::nn::state_dict<float>(resumed);
-  for (const auto& [name, t] : a) EXPECT_TRUE(same(t, b.at(name))) << name;
+  for (const auto& [name, t] : a) EXPECT_TRUE(fec::bitwise_equal(t, b.at(name))) << name;
   // A run that was not resumed differs (the comparison can fail).
-  EXPECT_FALSE(same(a.at("decoder.conv_out.weight"), fec::nn::state_dict<float>(first).at("decoder.conv_out.weight")));
+  EXPECT_FALSE(fec::bitwise_equal(a.at("decoder.conv_out.weight"), fec::nn::state_dict<float>(first).at("decoder.conv_out.weight")));
 }
 
 TEST(AutoencoderTrainer, NonFiniteLossStopsNamingTheStepOrIsSkipped) {
@@ -330,7 +324,7 @@ TEST(AutoencoderTrainer, NonFiniteLossStopsNamingTheStepOrIsSkipped) {
       [&] { train_autoencoder(ae, x, {.steps = 3, .batch_size = 4, .warmup_steps = 0, .progress = false}, g); },
       {"train_autoencoder()", "step 1", "non-finite loss", "non-finite gradient of parameter '",
        "skip_non_finite"}));
-  for (const auto& [name, t] : fec::nn::state_dict<float>(ae)) EXPECT_TRUE(same(t, before.at(name))) << name;
+  for (const auto& [name, t] : fec::nn::state_dict<float>(ae)) EXPECT_TRUE(fec::bitwise_equal(t, before.at(name))) << name;
   // Skipping: batches of 2 over a permutation of 4 frames, so half the batches hold the NaN
   // frame; those are skipped and counted, the others train, and the weights stay finite.
   Generator g2(5);
@@ -343,7 +337,7 @@ TEST(AutoencoderTrainer, NonFiniteLossStopsNamingTheStepOrIsSkipped) {
   bool changed = false;
   for (const auto& [name, t] : fec::nn::state_dict<float>(ae2)) {
     for (float v : t.span()) EXPECT_TRUE(std::isfinite(v)) << name;
-    changed = changed || !same(t, before.at(name));
+    changed = changed || !fec::bitwise_equal(t, before.at(name));
   }
   EXPECT_TRUE(changed);
 }

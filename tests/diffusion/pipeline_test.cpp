@@ -3,8 +3,6 @@
 // backbone-only model without a twin; the refusals. Tiny sizes.
 #include <gtest/gtest.h>
 
-#include <bit>
-#include <cstdint>
 
 #include "diffusion/tiny_video_unet.hpp"
 #include "fec/diffusion/pipeline.hpp"
@@ -23,12 +21,6 @@ using fec::diffusion::VideoUNet;
 using fec::testing::throws_with;
 using fec::testing::tiny_video_unet;
 
-bool identical(const Tensor<float>& a, const Tensor<float>& b) {
-  if (a.shape() != b.shape()) return false;
-  for (index_t i = 0; i < a.numel(); ++i)
-    if (std::bit_cast<std::uint32_t>(a.data()[i]) != std::bit_cast<std::uint32_t>(b.data()[i])) return false;
-  return true;
-}
 
 fec::diffusion::LatentAutoencoderOptions tiny_codec(index_t latent_channels = 2) {
   return {.base_channels = 4, .downsample_levels = 1, .channel_mult = {1, 2}, .mid_block = false,
@@ -46,16 +38,16 @@ TEST(RobotInpaintingPipeline, GenerateIsCodecSamplerDecoderBitForBit) {
   Generator a(11), b(11), c(12), byhand(11);
   const Tensor<float> v = pipe.generate(first, twin, prompts, a, {.steps = 4});
   EXPECT_EQ(v.shape(), (fec::Shape{2, 3, 3, 8, 8}));
-  EXPECT_TRUE(identical(v, pipe.generate(first, twin, prompts, b, {.steps = 4})));
-  EXPECT_FALSE(identical(v, pipe.generate(first, twin, prompts, c, {.steps = 4})));
+  EXPECT_TRUE(fec::bitwise_equal(v, pipe.generate(first, twin, prompts, b, {.steps = 4})));
+  EXPECT_FALSE(fec::bitwise_equal(v, pipe.generate(first, twin, prompts, c, {.steps = 4})));
   // By hand: frame latents at the codec's scale, 4 DDIM steps, decoded.
   fec::NoGradGuard no_grad;
   const Tensor<float> z_first =
       codec.encode_video(fec::Var<float>(first.reshape({2, 3, 1, 8, 8}))).value().reshape({2, 2, 4, 4});
   const Tensor<float> z_twin = codec.encode_video(fec::Var<float>(twin)).value();
-  EXPECT_TRUE(identical(pipe.first_latent(first), z_first));
+  EXPECT_TRUE(fec::bitwise_equal(pipe.first_latent(first), z_first));
   const Tensor<float> z = fec::diffusion::sample_latents(unet, z_first, z_twin, prompts, byhand, {.steps = 4});
-  EXPECT_TRUE(identical(v, codec.decode_video(fec::Var<float>(z)).value()));
+  EXPECT_TRUE(fec::bitwise_equal(v, codec.decode_video(fec::Var<float>(z)).value()));
 }
 
 TEST(RobotInpaintingPipeline, BackboneAloneTakesNoTwin) {

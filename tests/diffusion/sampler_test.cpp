@@ -32,12 +32,6 @@ using fec::testing::throws_with;
 using fec::testing::tiny_video_unet;
 
 
-bool identical(const Tensor<float>& a, const Tensor<float>& b) {
-  if (a.shape() != b.shape()) return false;
-  for (index_t i = 0; i < a.numel(); ++i)
-    if (std::bit_cast<std::uint32_t>(a.data()[i]) != std::bit_cast<std::uint32_t>(b.data()[i])) return false;
-  return true;
-}
 
 double mse(const Tensor<float>& a, const Tensor<float>& b) {
   double s = 0;
@@ -112,11 +106,11 @@ TEST(Sampler, TheSameSeedGivesTheSameBitsAndAnotherSeedAnotherClip) {
       const Tensor<float> a = run(1, so);
       EXPECT_EQ(a.shape(), clip.x0.shape());
       for (float x : a.span()) ASSERT_TRUE(std::isfinite(x));
-      EXPECT_TRUE(identical(a, run(1, so))) << so.steps;
-      EXPECT_FALSE(identical(a, run(2, so))) << so.steps;
+      EXPECT_TRUE(fec::bitwise_equal(a, run(1, so))) << so.steps;
+      EXPECT_FALSE(fec::bitwise_equal(a, run(2, so))) << so.steps;
     }
     // Guidance above 1 runs the null-prompt pass and changes the result.
-    EXPECT_FALSE(identical(run(1, {.steps = 5}), run(1, {.steps = 5, .guidance_scale = 3.0})));
+    EXPECT_FALSE(fec::bitwise_equal(run(1, {.steps = 5}), run(1, {.steps = 5, .guidance_scale = 3.0})));
     // A backbone-only model samples from `frames`.
     VideoUNet<float> alone(tiny_video_unet(false), init);
     Generator g(1);

@@ -44,18 +44,12 @@ LatentBatch<float> random_batch(Generator& g, index_t n = 2, bool twin = true) {
   return b;
 }
 
-bool same(const Tensor<float>& a, const Tensor<float>& b) {
-  if (a.shape() != b.shape()) return false;
-  for (index_t i = 0; i < a.numel(); ++i)
-    if (std::bit_cast<std::uint32_t>(a.data()[i]) != std::bit_cast<std::uint32_t>(b.data()[i])) return false;
-  return true;
-}
 
 bool same_params(const VideoUNet<float>& a, const VideoUNet<float>& b) {
   const auto pa = fec::nn::parameters<float>(a), pb = fec::nn::parameters<float>(b);
   if (pa.size() != pb.size()) return false;
   for (std::size_t i = 0; i < pa.size(); ++i)
-    if (!same(pa[i].value(), pb[i].value())) return false;
+    if (!fec::bitwise_equal(pa[i].value(), pb[i].value())) return false;
   return true;
 }
 
@@ -68,7 +62,7 @@ std::vector<Tensor<float>> snapshot(const VideoUNet<float>& m) {
 bool unchanged(const VideoUNet<float>& m, const std::vector<Tensor<float>>& snap) {
   const auto p = fec::nn::parameters<float>(m);
   for (std::size_t i = 0; i < p.size(); ++i)
-    if (!same(p[i].value(), snap[i])) return false;
+    if (!fec::bitwise_equal(p[i].value(), snap[i])) return false;
   return true;
 }
 
@@ -122,13 +116,13 @@ TEST(DiffusionTrainer, ResumeFromACheckpointReproducesTheUninterruptedRunBitwise
     EXPECT_TRUE(same_params(net_a, net_c));
     ASSERT_EQ(a.ema().shadow().size(), c.ema().shadow().size());
     for (std::size_t i = 0; i < a.ema().shadow().size(); ++i)
-      ASSERT_TRUE(same(a.ema().shadow()[i], c.ema().shadow()[i])) << "EMA shadow " << i;
+      ASSERT_TRUE(fec::bitwise_equal(a.ema().shadow()[i], c.ema().shadow()[i])) << "EMA shadow " << i;
     const auto oa = a.optimizer().state_dict(), oc = c.optimizer().state_dict();
     ASSERT_EQ(oa.size(), oc.size());
-    for (const auto& [key, value] : oa) ASSERT_TRUE(same(value, oc.at(key))) << key;
+    for (const auto& [key, value] : oa) ASSERT_TRUE(fec::bitwise_equal(value, oc.at(key))) << key;
     EXPECT_EQ(gen_a(), gen_c());  // the generator resumed too
     // The EMA moved away from the weights (decay 0.9), so its check above is not the weights'.
-    EXPECT_FALSE(same(a.ema().shadow()[0], fec::nn::parameters<float>(net_a)[0].value()));
+    EXPECT_FALSE(fec::bitwise_equal(a.ema().shadow()[0], fec::nn::parameters<float>(net_a)[0].value()));
   });
 }
 
@@ -190,7 +184,7 @@ TEST(DiffusionTrainer, NonFiniteLossThrowsNamingStepAndParameterAndChangesNothin
                                         {"step 2", "non-finite loss", "non-finite gradient of parameter '",
                                          "skip_non_finite"}));
     EXPECT_TRUE(unchanged(net, snap));
-    EXPECT_TRUE(same(ema0, t.ema().shadow()[0]));
+    EXPECT_TRUE(fec::bitwise_equal(ema0, t.ema().shadow()[0]));
     EXPECT_EQ(t.step_count(), 1);
     Generator g2 = gen_before;
     EXPECT_EQ(gen(), g2());

@@ -52,12 +52,6 @@ Tensor<float> timesteps(std::vector<float> v) {
   return t;
 }
 
-bool same(const Tensor<float>& a, const Tensor<float>& b) {
-  if (a.shape() != b.shape()) return false;
-  for (index_t i = 0; i < a.numel(); ++i)
-    if (a.data()[i] != b.data()[i]) return false;
-  return true;
-}
 
 double max_abs_diff(const Tensor<float>& a, const Tensor<float>& b) {
   double m = 0;
@@ -123,11 +117,11 @@ TEST(VideoUNet, BranchAddsExactlyNothingAtInitialisation) {
     const Var<float> x(fec::randn<float>({1, 4, 3, 4, 4}, gen)), bx(fec::randn<float>({1, 4, 3, 4, 4}, gen));
     const Tensor<float> t = timesteps({500});
     const Tensor<float> alone = net.forward(x, t, text).value();
-    EXPECT_TRUE(same(alone, net.forward(x, t, text, bx).value())) << "branch_levels=" << levels;
+    EXPECT_TRUE(fec::bitwise_equal(alone, net.forward(x, t, text, bx).value())) << "branch_levels=" << levels;
     // The branch is wired in: once its projections are non-zero, it changes the output.
     ASSERT_EQ(perturb(net, "branch.proj", gen), 2 * levels);
     EXPECT_GT(max_abs_diff(alone, net.forward(x, t, text, bx).value()), 1e-4) << "branch_levels=" << levels;
-    EXPECT_TRUE(same(alone, net.forward(x, t, text).value()));  // the backbone alone is untouched
+    EXPECT_TRUE(fec::bitwise_equal(alone, net.forward(x, t, text).value()));  // the backbone alone is untouched
   }
 }
 
@@ -140,7 +134,7 @@ TEST(VideoUNet, ThePromptReachesTheOutput) {
   EXPECT_GT(max_abs_diff(a, net.forward(x, t, net.encode_text({"close the drawer"})).value()), 1e-4);
   EXPECT_GT(max_abs_diff(a, net.forward(x, t, net.encode_text({"open the drawer"}, {true})).value()), 1e-4);
   // The null prompt: an empty prompt and a dropped one are the same input.
-  EXPECT_TRUE(same(net.forward(x, t, net.encode_text({""})).value(),
+  EXPECT_TRUE(fec::bitwise_equal(net.forward(x, t, net.encode_text({""})).value(),
                    net.forward(x, t, net.encode_text({"open the drawer"}, {true})).value()));
 }
 
@@ -149,7 +143,7 @@ TEST(VideoUNet, TemporalConvBlockIsTheIdentityAtInitialisation) {
     Generator gen(4);
     fec::diffusion::detail::TemporalConvBlock<float> block(8, 4, causal, gen);
     const Var<float> x(fec::randn<float>({2, 8, 5, 3, 3}, gen));
-    EXPECT_TRUE(same(block.forward(x).value(), x.value())) << "causal=" << causal;
+    EXPECT_TRUE(fec::bitwise_equal(block.forward(x).value(), x.value())) << "causal=" << causal;
     ASSERT_EQ(perturb(block, "conv2", gen), 2);
     EXPECT_GT(max_abs_diff(block.forward(x).value(), x.value()), 1e-3);
   }
@@ -203,8 +197,8 @@ TEST(VideoUNet, StateDictNamesAndSafetensorsRoundTrip) {
     EXPECT_TRUE(dict.count(key)) << key;
   EXPECT_FALSE(dict.count("down.0.attn.norm1.weight"));  // no attention at level 0
   // The branch starts as a copy of the backbone's first level.
-  EXPECT_TRUE(same(dict.at("branch.down.0.res.conv1.weight"), dict.at("down.0.res.conv1.weight")));
-  EXPECT_TRUE(same(dict.at("branch.conv_in.weight"), dict.at("conv_in.weight")));
+  EXPECT_TRUE(fec::bitwise_equal(dict.at("branch.down.0.res.conv1.weight"), dict.at("down.0.res.conv1.weight")));
+  EXPECT_TRUE(fec::bitwise_equal(dict.at("branch.conv_in.weight"), dict.at("conv_in.weight")));
 
   Generator gen2(8);
   const VideoUNet<float> plain(tiny_video_unet(false), gen2);
@@ -217,10 +211,10 @@ TEST(VideoUNet, StateDictNamesAndSafetensorsRoundTrip) {
   const auto text = a.encode_text({"open the cabinet door"});
   const Var<float> x(fec::randn<float>({1, 4, 2, 4, 4}, gen));
   const Tensor<float> t = timesteps({250});
-  EXPECT_FALSE(same(a.forward(x, t, text).value(), b.forward(x, t, b.encode_text({"open the cabinet door"})).value()));
+  EXPECT_FALSE(fec::bitwise_equal(a.forward(x, t, text).value(), b.forward(x, t, b.encode_text({"open the cabinet door"})).value()));
   fec::io::load_state_dict<float>(path, b);
   std::filesystem::remove(path);
-  EXPECT_TRUE(same(a.forward(x, t, text).value(), b.forward(x, t, b.encode_text({"open the cabinet door"})).value()));
+  EXPECT_TRUE(fec::bitwise_equal(a.forward(x, t, text).value(), b.forward(x, t, b.encode_text({"open the cabinet door"})).value()));
 }
 
 TEST(TextEncoder, TokenizerCoversTheKitchenInstructions) {

@@ -49,8 +49,11 @@ inline PairedClip paired_clip(const Episode& ep, int frames = 16) {
                 ep.frames.size() == ep.states.size(),
             ValueError, "paired_clip(): the episode needs frames, robot-free frames and states of one length, got ",
             ep.frames.size(), ", ", ep.robot_free_frames.size(), ", ", ep.states.size());
-  PairedClip c{.task = ep.task, .seed = ep.seed, .instruction = ep.instruction,
-               .steps = clip_steps(ep.steps(), frames)};
+  PairedClip c;
+  c.task = ep.task;
+  c.seed = ep.seed;
+  c.instruction = ep.instruction;
+  c.steps = clip_steps(ep.steps(), frames);
   Renderer renderer;
   for (int s : c.steps) {
     const auto i = static_cast<std::size_t>(s);
