@@ -8,8 +8,8 @@
 // masks. The codec of fec_train_codec (--codec) turns frames into scaled latents once.
 // Training: DiffusionTrainer (v-prediction, zero-terminal SNR, first-frame noise and dropout,
 // prompt dropout, EMA), batches drawn uniformly from the training clips.
-// Evaluation with the EMA weights: per held-out clip, sample_latents (first-frame latent, twin
-// latent, instruction; 20 DDIM steps), decode, and PSNR against the true clip with the arm over
+// Evaluation with the EMA weights: per held-out clip, RobotInpaintingPipeline::generate (its
+// first frame, twin video and instruction; 20 DDIM steps), and PSNR against the true clip with the arm over
 // the whole frames and over the robot pixels (the renderer's mask of the true frames), next to
 // the twin video itself, the first frame repeated, and the codec's reconstruction of the true
 // clip (the ceiling the latent model can reach). All 16 frames count, frame 0 included.
@@ -68,20 +68,8 @@ std::vector<Image> video_frames(const Tensor<float>& video) {
 
 struct ClipLatents {
   Tensor<float> robot, twin;  // [C, T, h, w] each, scaled
+  Tensor<float> first;        // [C, h, w]: latent frame 0 of `robot`
 };
-
-std::vector<ClipLatents> encode_clips(const diffusion::LatentAutoencoder<float>& codec, const std::vector<PairedClip>& clips,
-                                      bool with_twin) {
-  NoGradGuard no_grad;
-  std::vector<ClipLatents> out;
-  for (const PairedClip& c : clips) {
-    ClipLatents l;
-    l.robot = codec.encode_video(Var<float>(video_tensor(c.robot))).value().select0(0);
-    if (with_twin) l.twin = codec.encode_video(Var<float>(video_tensor(c.twin))).value().select0(0);
-    out.push_back(std::move(l));
-  }
-  return out;
-}
 
 /// Latent frame 0 of a clip's latents [C, T, h, w] -> [C, h, w].
 Tensor<float> first_latent(const Tensor<float>& lat) {
@@ -91,13 +79,17 @@ Tensor<float> first_latent(const Tensor<float>& lat) {
   return out;
 }
 
-Tensor<float> stack(const std::vector<Tensor<float>>& items) {
-  Shape s = items.front().shape();
-  std::vector<index_t> dims{static_cast<index_t>(items.size())};
-  for (std::size_t d = 0; d < s.size(); ++d) dims.push_back(s[d]);
-  Tensor<float> out = Tensor<float>::empty(Shape(dims));
-  const index_t n = items.front().numel();
-  for (std::size_t i = 0; i < items.size(); ++i) std::copy_n(items[i].data(), n, out.data() + static_cast<index_t>(i) * n);
+std::vector<ClipLatents> encode_clips(const diffusion::LatentAutoencoder<float>& codec, const std::vector<PairedClip>& clips,
+                                      bool with_twin) {
+  NoGradGuard no_grad;
+  std::vector<ClipLatents> out;
+  for (const PairedClip& c : clips) {
+    ClipLatents l;
+    l.robot = codec.encode_video(Var<float>(video_tensor(c.robot))).value().select0(0);
+    l.first = first_latent(l.robot);
+    if (with_twin) l.twin = codec.encode_video(Var<float>(video_tensor(c.twin))).value().select0(0);
+    out.push_back(std::move(l));
+  }
   return out;
 }
 
@@ -202,17 +194,18 @@ int main(int argc, char** argv) {
 
     // Batches: `batch` clips drawn uniformly (with replacement) by the training generator.
     auto source = [&](std::int64_t, Generator& g) {
-      std::vector<Tensor<float>> target, first, twin;
+      std::vector<Var<float>> target, first, twin;
       std::vector<std::string> prompts;
       for (index_t i = 0; i < batch; ++i) {
         const auto k = static_cast<std::size_t>(g.integer(0, static_cast<std::int64_t>(train_lat.size()) - 1));
-        target.push_back(train_lat[k].robot);
-        first.push_back(first_latent(train_lat[k].robot));
-        if (!no_branch) twin.push_back(train_lat[k].twin);
+        target.emplace_back(train_lat[k].robot);
+        first.emplace_back(train_lat[k].first);
+        if (!no_branch) twin.emplace_back(train_lat[k].twin);
         prompts.push_back(train_clips[k].instruction);
       }
-      return diffusion::LatentBatch<float>{stack(target), stack(first), no_branch ? Tensor<float>() : stack(twin),
-                                           prompts};
+      NoGradGuard no_grad;
+      return diffusion::LatentBatch<float>{stack(target, 0).value(), stack(first, 0).value(),
+                                           no_branch ? Tensor<float>() : stack(twin, 0).value(), prompts};
     };
     diffusion::DiffusionTrainResult tr;
     if (!eval_only) {

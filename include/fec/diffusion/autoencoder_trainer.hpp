@@ -154,6 +154,10 @@ AutoencoderTrainResult train_autoencoder(LatentAutoencoder<T>& model, const Tens
     io::save_checkpoint<T>(opt.checkpoint, {.module = model, .optimizer = &adamw, .scheduler = &sched,
                                             .tensors = tensors, .generators = {{"data", &gen}}, .step = step});
   };
+  // After `done` steps: a checkpoint every checkpoint_every steps and at the schedule's end.
+  auto save_due = [&](index_t done) {
+    if (!opt.checkpoint.empty() && (done % opt.checkpoint_every == 0 || done == opt.steps)) save(done);
+  };
   if (opt.resume && std::filesystem::exists(opt.checkpoint)) {
     Tensor<T> cur;
     std::vector<std::pair<std::string, Tensor<T>*>> targets{{"order", &order}, {"cursor", &cur}};
@@ -210,7 +214,7 @@ AutoencoderTrainResult train_autoencoder(LatentAutoencoder<T>& model, const Tens
       ++result.skipped;
       sched.step(adamw);
       result.steps = step + 1;
-      if (!opt.checkpoint.empty() && ((step + 1) % opt.checkpoint_every == 0 || step + 1 == opt.steps)) save(step + 1);
+      save_due(step + 1);
       continue;
     }
     adamw.step();
@@ -226,7 +230,7 @@ AutoencoderTrainResult train_autoencoder(LatentAutoencoder<T>& model, const Tens
     char status[64];
     std::snprintf(status, sizeof status, "loss %.5f", avg);
     bar.update(static_cast<long>(step + 1 - result.start_step), status);
-    if (!opt.checkpoint.empty() && ((step + 1) % opt.checkpoint_every == 0 || step + 1 == opt.steps)) save(step + 1);
+    save_due(step + 1);
   }
   char status[64];
   std::snprintf(status, sizeof status, "loss %.5f", result.final_loss);
