@@ -3,7 +3,12 @@
 #
 #   bash cmake/fec.sh quickstart [-- ARGS]   install what is missing, build (release preset),
 #                                            run the quickstart example with ARGS
-#   bash cmake/fec.sh test [--all] [-- ARGS] install what is missing, build (release preset),
+#   bash cmake/fec.sh run [-- ARGS]          install what is missing, build (release preset),
+#                                            run the end-to-end experiment (fec-experiment,
+#                                            smoke preset, results in results/smoke); ARGS go
+#                                            to it (e.g. -- --preset paper --out results/paper)
+#   bash cmake/fec.sh test [--all] [-- ARGS] install what is missing (Chromium too, for the
+#                                            results-page test), build (release preset),
 #                                            run ctest: every test but those labelled `long`
 #                                            (--all: those too); ARGS go to ctest
 #   bash cmake/fec.sh bench [-- ARGS]        the same for the benchmarks (bench preset, with
@@ -20,6 +25,7 @@ cd "$root"
 packages=(build-essential cmake ninja-build pkg-config git libeigen3-dev nlohmann-json3-dev
           libgtest-dev libgmock-dev libcli11-dev libstb-dev libcurl4-openssl-dev)
 bench_packages=(libbenchmark-dev libtorch-dev libopenblas0-pthread)
+test_packages=(chromium)
 jobs=${FEC_JOBS:-$(nproc 2>/dev/null || echo 2)}
 
 say() { printf 'fec.sh: %s\n' "$*" >&2; }
@@ -77,11 +83,23 @@ cmd_quickstart() {
   "$exe" "$@"
 }
 
+cmd_run() {
+  if [ "${1:-}" = "--" ]; then shift; fi
+  install_missing "${packages[@]}"
+  configure release
+  cmake --build --preset release --target fec-experiment -j "$jobs"
+  local exe=""
+  IFS= read -r exe < <(find_programs "$build" fec-experiment) || true
+  [ -n "$exe" ] || die "fec-experiment was built but its executable is not under $build"
+  say "running $exe --preset smoke --out results/smoke $*"
+  OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} "$exe" --preset smoke --out results/smoke "$@"
+}
+
 cmd_test() {
   local tests=release
   if [ "${1:-}" = "--all" ]; then tests=release-all; shift; fi
   if [ "${1:-}" = "--" ]; then shift; fi
-  install_missing "${packages[@]}"
+  install_missing "${packages[@]}" "${test_packages[@]}"
   configure release
   cmake --build --preset release -j "$jobs"
   ctest --preset "$tests" -j "$jobs" "$@"
@@ -104,7 +122,7 @@ cmd_bench() {
 command=${1:-help}
 [ $# -gt 0 ] && shift
 case "$command" in
-  quickstart|test|bench)
+  quickstart|run|test|bench)
     "cmd_$command" "$@"
     ;;
   deps)

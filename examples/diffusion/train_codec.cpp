@@ -25,6 +25,7 @@
 #include <kitchen/dataset.hpp>
 
 #include "kitchen_codec.hpp"
+#include "kitchen_vdm.hpp"
 #include <nlohmann/json.hpp>
 
 namespace {
@@ -32,25 +33,7 @@ namespace {
 using namespace fec;
 using fec::kitchen::Image;
 
-struct FrameSet {
-  std::vector<Image> images;
-  std::vector<std::string> tags;  // "task/seed/step/view"
-};
-
-void collect(FrameSet& set, std::uint64_t seed0, int episodes, int stride, int size) {
-  for (const auto& info : kitchen::kTasks)
-    for (int e = 0; e < episodes; ++e) {
-      const std::uint64_t seed = seed0 + static_cast<std::uint64_t>(e);
-      const kitchen::Episode ep = kitchen::record_episode(info.id, seed, {.width = size, .height = size});
-      for (std::size_t i = 0; i < ep.frames.size(); i += static_cast<std::size_t>(stride)) {
-        const std::string tag = std::string(info.name) + "/" + std::to_string(seed) + "/" + std::to_string(i);
-        set.images.push_back(ep.frames[i]);
-        set.tags.push_back(tag + "/robot");
-        set.images.push_back(ep.robot_free_frames[i]);
-        set.tags.push_back(tag + "/robot_free");
-      }
-    }
-}
+using examples::FrameSet;
 
 }  // namespace
 
@@ -92,8 +75,8 @@ int main(int argc, char** argv) {
 
     const auto t0 = std::chrono::steady_clock::now();
     FrameSet train, test;
-    collect(train, 0, episodes, stride, size);
-    collect(test, 1000, heldout, stride, size);
+    examples::collect_codec_frames(train, 0, episodes, stride, size);
+    examples::collect_codec_frames(test, 1000, heldout, stride, size);
     const Tensor<float> train_x = kitchen::images_to_tensor(train.images), test_x = kitchen::images_to_tensor(test.images);
     const double render_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::printf("frames: %lld train (%d episodes x 10 tasks), %lld held out (%d x 10), %dx%d, rendered in %.1f s\n",
@@ -116,7 +99,7 @@ int main(int argc, char** argv) {
     const float scale = diffusion::fit_scaling_factor(model, train_x);
     const auto m_test = diffusion::reconstruction_metrics(model, test_x);
     const auto m_train = diffusion::reconstruction_metrics(model, train_x);
-    // Frames alternate robot / robot-free (collect()): the two views apart.
+    // Frames alternate robot / robot-free (collect_codec_frames()): the two views apart.
     std::vector<Image> test_robot, test_free;
     for (std::size_t i = 0; i < test.images.size(); ++i) (i % 2 == 0 ? test_robot : test_free).push_back(test.images[i]);
     const auto m_robot = diffusion::reconstruction_metrics(model, kitchen::images_to_tensor(test_robot));

@@ -33,6 +33,7 @@
 #include <nlohmann/json.hpp>
 
 #include "kitchen_codec.hpp"
+#include "kitchen_vdm.hpp"
 
 namespace {
 
@@ -44,54 +45,9 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-std::vector<PairedClip> record_clips(std::uint64_t seed0, int episodes, int frames, int size) {
-  std::vector<PairedClip> clips;
-  for (const auto& info : kitchen::kTasks)
-    for (int e = 0; e < episodes; ++e)
-      clips.push_back(kitchen::record_paired_clip(info.id, seed0 + static_cast<std::uint64_t>(e), frames, size));
-  return clips;
-}
-
-/// Frames -> a video [1, 3, T, H, W] in [0, 1].
-Tensor<float> video_tensor(const std::vector<Image>& frames) {
-  const Tensor<float> x = kitchen::images_to_tensor(frames);  // [T, 3, H, W]
-  return permute(Var<float>(x.reshape({1, x.size(0), 3, x.size(2), x.size(3)})), {0, 2, 1, 3, 4}).value();
-}
-
-/// A decoded video [1, 3, T, H, W] -> frames (clamped, 8-bit).
-std::vector<Image> video_frames(const Tensor<float>& video) {
-  const Tensor<float> x = permute(Var<float>(video), {0, 2, 1, 3, 4}).value().select0(0);  // [T, 3, H, W]
-  std::vector<Image> out;
-  for (index_t t = 0; t < x.size(0); ++t) out.push_back(kitchen::tensor_to_image(x.select0(t)));
-  return out;
-}
-
-struct ClipLatents {
-  Tensor<float> robot, twin;  // [C, T, h, w] each, scaled
-  Tensor<float> first;        // [C, h, w]: latent frame 0 of `robot`
-};
-
-/// Latent frame 0 of a clip's latents [C, T, h, w] -> [C, h, w].
-Tensor<float> first_latent(const Tensor<float>& lat) {
-  const index_t c = lat.size(0), t = lat.size(1), hw = lat.size(2) * lat.size(3);
-  Tensor<float> out = Tensor<float>::empty({c, lat.size(2), lat.size(3)});
-  for (index_t k = 0; k < c; ++k) std::copy_n(lat.data() + k * t * hw, hw, out.data() + k * hw);
-  return out;
-}
-
-std::vector<ClipLatents> encode_clips(const diffusion::LatentAutoencoder<float>& codec, const std::vector<PairedClip>& clips,
-                                      bool with_twin) {
-  NoGradGuard no_grad;
-  std::vector<ClipLatents> out;
-  for (const PairedClip& c : clips) {
-    ClipLatents l;
-    l.robot = codec.encode_video(Var<float>(video_tensor(c.robot))).value().select0(0);
-    l.first = first_latent(l.robot);
-    if (with_twin) l.twin = codec.encode_video(Var<float>(video_tensor(c.twin))).value().select0(0);
-    out.push_back(std::move(l));
-  }
-  return out;
-}
+using examples::ClipLatents;
+using examples::video_frames;
+using examples::video_tensor;
 
 struct Scores {
   kitchen::ClipError model, twin, first, codec;
@@ -166,12 +122,12 @@ int main(int argc, char** argv) {
               codec.factor());
 
     auto t0 = std::chrono::steady_clock::now();
-    const std::vector<PairedClip> train_clips = record_clips(0, episodes, frames, size);
-    const std::vector<PairedClip> test_clips = record_clips(1000, heldout, frames, size);
+    const std::vector<PairedClip> train_clips = examples::record_clips(0, episodes, frames, size);
+    const std::vector<PairedClip> test_clips = examples::record_clips(1000, heldout, frames, size);
     const double render_s = seconds_since(t0);
     t0 = std::chrono::steady_clock::now();
-    const std::vector<ClipLatents> train_lat = encode_clips(codec, train_clips, !no_branch);
-    const std::vector<ClipLatents> test_lat = encode_clips(codec, test_clips, false);  // for the codec's ceiling
+    const std::vector<ClipLatents> train_lat = examples::encode_clips(codec, train_clips, !no_branch);
+    const std::vector<ClipLatents> test_lat = examples::encode_clips(codec, test_clips, false);  // for the codec's ceiling
     const double encode_s = seconds_since(t0);
     std::printf("clips: %zu train (%d x 10 tasks), %zu held out (%d x 10), %d frames of %dx%d; rendered in %.1f s, "
                 "encoded in %.1f s; latents %s\n",
@@ -192,21 +148,7 @@ int main(int argc, char** argv) {
                 static_cast<long long>(trainer.step_count()), static_cast<long long>(steps));
     std::fflush(stdout);
 
-    // Batches: `batch` clips drawn uniformly (with replacement) by the training generator.
-    auto source = [&](std::int64_t, Generator& g) {
-      std::vector<Var<float>> target, first, twin;
-      std::vector<std::string> prompts;
-      for (index_t i = 0; i < batch; ++i) {
-        const auto k = static_cast<std::size_t>(g.integer(0, static_cast<std::int64_t>(train_lat.size()) - 1));
-        target.emplace_back(train_lat[k].robot);
-        first.emplace_back(train_lat[k].first);
-        if (!no_branch) twin.emplace_back(train_lat[k].twin);
-        prompts.push_back(train_clips[k].instruction);
-      }
-      NoGradGuard no_grad;
-      return diffusion::LatentBatch<float>{stack(target, 0).value(), stack(first, 0).value(),
-                                           no_branch ? Tensor<float>() : stack(twin, 0).value(), prompts};
-    };
+    const auto source = examples::clip_batch_source(train_lat, train_clips, batch, !no_branch);
     diffusion::DiffusionTrainResult tr;
     if (!eval_only) {
       tr = trainer.train(source, gen, {.steps = steps, .checkpoint = ckpt, .checkpoint_every = checkpoint_every});

@@ -92,4 +92,18 @@ TEST(FutureTransform, VariantDispatchAndNames) {
   EXPECT_EQ(to_string(NullFuture{}), "null");
 }
 
+TEST(FutureTransform, SourceFramesEachTransformReads) {
+  EXPECT_EQ(transform_source_frames(Identity{}, 16), 16);
+  EXPECT_EQ(transform_source_frames(Shift{-6}, 16), 16);
+  EXPECT_EQ(transform_source_frames(NullFuture{}, 16), 16);
+  EXPECT_EQ(transform_source_frames(DistinctWindow{0}, 16), 28);  // the reference's 28-frame source
+  EXPECT_EQ(transform_source_frames(RateWarp{1.25}, 16), 20);
+  EXPECT_EQ(transform_source_frames(RateWarp{0.75}, 16), 12);
+  // Every window shift of the protocol fits its source; one past it does not.
+  for (fec::index_t s = -6; s <= 6; ++s)
+    EXPECT_NO_THROW(transform_indices(DistinctWindow{s}, transform_source_frames(DistinctWindow{s}, 16), 16)) << s;
+  EXPECT_THROW(transform_indices(DistinctWindow{7}, transform_source_frames(DistinctWindow{7}, 16), 16), fec::ValueError);
+  EXPECT_THROW(transform_source_frames(Identity{}, 0), fec::ValueError);
+}
+
 }  // namespace FEC_TEST_UNIT

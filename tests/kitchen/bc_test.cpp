@@ -93,6 +93,51 @@ TEST(KitchenBC, ControllerKeepsTheHistoryAndReadsTheFuture) {
   for (index_t j = 0; j < 5; ++j) EXPECT_FLOAT_EQ(d3.g.at({0, j}), p.future(Var<float>(batch.future)).value().at({0, j}));
 }
 
+TEST(KitchenBC, ControllerAppliesTheTemporalTransformToTheFuture) {
+  // Rate warp 1.25 over T = 4: the controller reads rint(1.25 * 3) + 1 = 5 frames of the future
+  // window (rint(linspace(t+1, L, 5))) and keeps those at rint(1.25 i) = 0, 1, 2, 4.
+  Policy p = small_policy();
+  const kitchen::Episode demo = kitchen::record_episode(kitchen::TaskId::open_drawer, 5, small_record());
+  kitchen::KitchenEnv env({.task = "open_drawer", .render = true, .width = 16, .height = 16});
+  kitchen::BCController<Policy> c(p, 0);
+  c.begin(env.reset(5), fec::conditioning::FutureCondition::gt_future, &demo, fec::conditioning::RateWarp{1.25});
+  const int t = 2;
+  const Tensor<float> g = c.decide(t).g;
+  fec::NoGradGuard ng;
+  const index_t n = static_cast<index_t>(demo.frames.size());
+  const Tensor<float> emb = p.embed(Var<float>(kitchen::frames_tensor(demo.frames).reshape({n, 3, 16, 16}))).value();
+  const auto src = fec::policy::BCDataset<float>::future_indices(t, demo.steps(), 5);
+  const index_t d_e = emb.size(1);
+  Tensor<float> clip = Tensor<float>::empty({1, 4, d_e});
+  const index_t pick[4] = {0, 1, 2, 4};
+  for (index_t i = 0; i < 4; ++i) std::copy_n(emb.data() + src[pick[i]] * d_e, d_e, clip.data() + i * d_e);
+  const Tensor<float> g_ref = p.future(Var<float>(clip)).value();
+  for (index_t j = 0; j < 5; ++j) EXPECT_FLOAT_EQ(g.at({0, j}), g_ref.at({0, j})) << j;
+  // The identity reads exactly the frames of training (the test above), a shift moves them.
+  c.begin(env.reset(5), fec::conditioning::FutureCondition::gt_future, &demo, fec::conditioning::Shift{2});
+  const Tensor<float> g_shift = c.decide(t).g;
+  bool differs = false;
+  for (index_t j = 0; j < 5; ++j) differs = differs || g_shift.at({0, j}) != g.at({0, j});
+  EXPECT_TRUE(differs);
+  EXPECT_TRUE(throws_with<fec::ValueError>(
+      [&] { c.begin(env.reset(5), fec::conditioning::FutureCondition::gt_future, &demo, fec::conditioning::Shift{4}); },
+      {"shift", "4"}));
+}
+
+TEST(KitchenBC, FutureEpisodeStretchesAClipOverTheNominalLength) {
+  std::vector<kitchen::Image> clip;
+  for (int k = 0; k < 4; ++k) clip.push_back({2, 2, std::vector<std::uint8_t>(12, static_cast<std::uint8_t>(10 * k))});
+  const kitchen::Episode ep = kitchen::future_episode(clip, 6, kitchen::TaskId::turn_on_led, 9);
+  EXPECT_EQ(ep.steps(), 6);
+  EXPECT_EQ(ep.task, kitchen::TaskId::turn_on_led);
+  EXPECT_EQ(ep.seed, 9u);
+  ASSERT_EQ(ep.frames.size(), 7u);
+  // frame j = clip[rint(j * 3 / 6)], ties to even: 0, 0, 1, 2, 2, 2, 3.
+  const int expected[7] = {0, 0, 1, 2, 2, 2, 3};
+  for (int j = 0; j < 7; ++j) EXPECT_EQ(ep.frames[j].rgb[0], 10 * expected[j]) << j;
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { kitchen::future_episode({}, 6); }, {"future_episode()", "0 frames"}));
+}
+
 TEST(KitchenBC, RefusesPoliciesAndFuturesThatDoNotFit) {
   Policy wrong = small_policy(5);
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { kitchen::BCController<Policy>(wrong, 0); },

@@ -168,6 +168,37 @@ StepPair step_pair(ResidualActor<float>& actor, fec::Generator& gen) {
   return p;
 }
 
+TEST(ResidualActor, NoFutureBaseHasNoGAndActIntoMatchesForward) {
+  // BC+RL on a NoFuture BC policy: obs = [features, base action], g empty.
+  fec::Generator gen(9);
+  ResidualActor<float> actor({.feature_dim = 8, .cond_dim = 0, .hidden = {16}}, gen);
+  ResidualCritic<float> critic({.feature_dim = 8, .cond_dim = 0, .hidden = {16}}, gen);
+  EXPECT_EQ(actor.obs_dim(), 8 + 7);
+  Tensor<float>& w = actor.out().weight().mutable_value();
+  for (index_t i = 0; i < w.numel(); ++i) w[i] = static_cast<float>(gen.normal() * 0.2);
+  const Tensor<float> f = fec::randn<float>({1, 8}, gen), base = fec::rand_uniform<float>({1, 7}, gen, -1.f, 1.f);
+  const Tensor<float> obs = fec::concat<float>({Var<float>(f), Var<float>(base)}, 1).value();
+  Tensor<float> delta_ref;
+  {
+    fec::NoGradGuard no_grad;
+    delta_ref = actor.forward(Var<float>(obs)).value();
+    EXPECT_EQ(critic.forward(Var<float>(obs), Var<float>(delta_ref)).value().shape(), fec::Shape({1, 1}));
+  }
+  std::vector<float> action(7), delta(7);
+  actor.act_into(std::span<const float>(f.data(), 8), std::span<const float>(), std::span<const float>(base.data(), 7),
+                 action, delta);
+  bool nonzero = false;
+  for (int j = 0; j < 7; ++j) {
+    EXPECT_NEAR(delta[j], delta_ref[j], 1e-5f) << j;
+    nonzero = nonzero || delta_ref[j] != 0.f;
+  }
+  EXPECT_TRUE(nonzero);
+  std::vector<float> g1(1);
+  EXPECT_TRUE(fec::testing::throws_with<fec::ShapeError>(
+      [&] { actor.act_into(std::span<const float>(f.data(), 8), g1, std::span<const float>(base.data(), 7), action); },
+      {"g 0", "got 8, 1"}));
+}
+
 TEST(ResidualActor, ActIntoF16IsCloseAndFollowsWeightChanges) {
   fec::Generator gen(8);
   ResidualActorOptions o;
@@ -227,8 +258,8 @@ TEST(ResidualActor, BadSizesThrowNamingTheSizes) {
   ResidualActorOptions neg = small_actor();
   neg.delta_scale[6] = -2.0;
   EXPECT_TRUE(throws_with<fec::ValueError>([&] { ResidualActor<float>(neg, gen); }, {"delta_scale[6]", "-2"}));
-  EXPECT_TRUE(throws_with<fec::ValueError>([&] { ResidualCritic<float>({.cond_dim = 0}, gen); },
-                                           {"ResidualCritic()", "cond_dim must be >= 1, got 0"}));
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { ResidualCritic<float>({.cond_dim = -1}, gen); },
+                                           {"ResidualCritic()", "cond_dim must be >= 0", "got -1"}));
 
   ResidualActor<float> actor(small_actor(), gen);  // obs 8 + 6 + 7 = 21
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { (void)actor.forward(Var<float>(Tensor<float>::zeros({2, 20}))); },

@@ -14,16 +14,21 @@
 //   wrong_future  the same indexing into a demonstration of another task (`wrong_task`)
 //   no_future     a NoFuture policy (use_future = false) takes no clip; a future-conditioned
 //                 policy gets the null future, its current frame repeated T times
+// A temporal perturbation (BCEvalOptions::transform, conditioning/future_transforms.hpp) reads
+// transform_source_frames() frames the same way and maps them to the T the policy sees (the
+// identity reads exactly the T frames above).
 // The policy executes the first action of its chunk at every step. The episode ends at the
 // first success, an invalid step or the 200-step timeout (KitchenEnv).
 #pragma once
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
 
 #include "fec/conditioning/future_condition.hpp"
+#include "fec/conditioning/future_transforms.hpp"
 #include "fec/encoders/conv_encoder.hpp"
 #include "fec/policy/bc_trainer.hpp"
 #include "kitchen/dataset.hpp"
@@ -110,6 +115,9 @@ struct BCEpisodeResult {
 struct BCEvalOptions {
   int max_steps = 200;
   RecordOptions record{};  ///< how the future's demonstration is recorded (frame size must match)
+  /// The temporal perturbation of the future clip (the robustness protocol); not applied to
+  /// no_future's null clip.
+  conditioning::FutureTransform transform = conditioning::Identity{};
 };
 
 /// What the BC policy computed at one control step, for the executed action and for the
@@ -140,10 +148,17 @@ class KitchenObserver {
 
   /// Starts an episode at its first observation. `future_source` is the demonstration the
   /// future is read from (not used for no_future); its frames must have the observation's size.
-  void begin(const KitchenObservation& first, conditioning::FutureCondition condition, const Episode* future_source) {
+  /// `transform` perturbs the future clip (see the file comment).
+  void begin(const KitchenObservation& first, conditioning::FutureCondition condition, const Episode* future_source,
+             const conditioning::FutureTransform& transform = conditioning::Identity{}) {
     using conditioning::FutureCondition;
     const auto& po = policy_->options();
     condition_ = condition;
+    transform_ = transform;
+    if (po.use_future) {
+      source_frames_ = conditioning::transform_source_frames(transform, po.future.frames);
+      pick_ = conditioning::transform_indices(transform, source_frames_, po.future.frames);  // checks the transform
+    }
     const bool reads_source = po.use_future && condition != FutureCondition::no_future;
     FEC_CHECK(!reads_source || future_source != nullptr, ValueError, owner_, "::begin(): ",
               conditioning::to_string(condition), " needs a demonstration to read the future from");
@@ -181,8 +196,9 @@ class KitchenObserver {
         for (index_t i = 0; i < frames_t; ++i) std::copy_n(current_.data(), d_e, clip_.data() + i * d_e);
       } else {
         const index_t t = std::min<index_t>(step, future_steps_ - 1);
-        const auto idx = policy::BCDataset<float>::future_indices(t, future_steps_, frames_t);
-        for (index_t i = 0; i < frames_t; ++i) std::copy_n(future_emb_.data() + idx[i] * d_e, d_e, clip_.data() + i * d_e);
+        const auto idx = policy::BCDataset<float>::future_indices(t, future_steps_, source_frames_);
+        for (index_t i = 0; i < frames_t; ++i)
+          std::copy_n(future_emb_.data() + idx[pick_[i]] * d_e, d_e, clip_.data() + i * d_e);
       }
       g = policy_->future(Var<float>(clip_));
     }
@@ -215,6 +231,9 @@ class KitchenObserver {
   const char* owner_;
   std::vector<index_t> task_ids_;
   conditioning::FutureCondition condition_ = conditioning::FutureCondition::gt_future;
+  conditioning::FutureTransform transform_ = conditioning::Identity{};
+  index_t source_frames_ = 0;
+  std::vector<index_t> pick_;  ///< transform_indices of transform_
   Tensor<float> frame_, current_, hist_, prop_, clip_, future_emb_;
   index_t future_steps_ = 0;
 };
@@ -227,8 +246,9 @@ class BCController {
   BCController(Policy& policy, index_t task_id) : observer_(policy, task_id, "BCController") {}
 
   /// Starts an episode (KitchenObserver::begin).
-  void begin(const KitchenObservation& first, conditioning::FutureCondition condition, const Episode* future_source) {
-    observer_.begin(first, condition, future_source);
+  void begin(const KitchenObservation& first, conditioning::FutureCondition condition, const Episode* future_source,
+             const conditioning::FutureTransform& transform = conditioning::Identity{}) {
+    observer_.begin(first, condition, future_source, transform);
   }
   /// Adds the observation after a step to the history.
   void observe(const KitchenObservation& o) { observer_.observe(o); }
@@ -295,10 +315,28 @@ BCEpisodeResult run_bc_episode(Policy& policy, TaskId task, index_t task_id, std
                                const BCEvalOptions& opt = {}) {
   BCController<Policy> controller(policy, task_id);
   KitchenEnv env = detail::evaluation_env(task, opt);
-  controller.begin(env.reset(seed), condition, future_source);
+  controller.begin(env.reset(seed), condition, future_source, opt.transform);
   return detail::play_episode(
       env, [&](int step) { return controller.decide(step).action.data(); },
       [&](const KitchenObservation& o) { controller.observe(o); });
+}
+
+/// A future video that is not a recorded demonstration (a generated GenFuture clip) as the
+/// Episode KitchenObserver reads futures from: `clip` stretched to `steps` + 1 frames (frame j
+/// is clip[rint(j (n - 1) / steps)]), so that it is indexed like a demonstration of `steps`
+/// steps, with zero actions and no states.
+inline Episode future_episode(const std::vector<Image>& clip, int steps, TaskId task = TaskId::open_drawer,
+                              std::uint64_t seed = 0) {
+  FEC_CHECK(!clip.empty() && steps >= 1, ValueError, "future_episode(): needs frames and steps >= 1, got ", clip.size(),
+            " frames and ", steps, " steps");
+  Episode ep;
+  ep.task = task;
+  ep.seed = seed;
+  const double n = double(clip.size() - 1);
+  for (int j = 0; j <= steps; ++j)
+    ep.frames.push_back(clip[static_cast<std::size_t>(std::nearbyint(double(j) * n / double(steps)))]);
+  ep.actions.assign(static_cast<std::size_t>(steps), Action{});
+  return ep;
 }
 
 /// The non-empty items of a comma-separated list ("a,b,,c" -> a, b, c): the programs' flags.

@@ -113,6 +113,8 @@ class KitchenEnv {
   TaskId task() const { return task_; }
   std::string_view instruction() const { return task_info(task_).instruction; }
   const SceneState& state() const { return state_; }
+  /// The latest observation (of reset() or the last step()).
+  const Observation& observation() const { return result_.observation; }
   const SceneState& start_state() const { return start_; }
   int steps() const { return steps_; }
   bool done() const { return done_; }

@@ -50,7 +50,7 @@ BCEpisodeResult run_sfp_episode(Policy& policy, TaskId task, index_t task_id, st
                                 const BCEvalOptions& opt = {}) {
   KitchenObserver<Policy> observer(policy, task_id, "run_sfp_episode");
   KitchenEnv env = detail::evaluation_env(task, opt);
-  observer.begin(env.reset(seed), condition, future_source);
+  observer.begin(env.reset(seed), condition, future_source, opt.transform);
   policy.reset_stream();
   Generator gen(seed);
   return detail::play_episode(

@@ -114,6 +114,16 @@ inline std::vector<index_t> transform_indices(const FutureTransform& t, index_t 
   return std::visit(Visitor{source_frames, frames}, t);
 }
 
+/// How many source frames `t` reads for a T-frame clip: T for the identity, a shift and the
+/// null future; T + 2 * offset for a distinct window (the reference's 28 frames for T = 16,
+/// offset 6, so every s in -offset..offset fits); rint(rate * (T - 1)) + 1 for a rate warp.
+inline index_t transform_source_frames(const FutureTransform& t, index_t frames) {
+  FEC_CHECK(frames >= 1, ValueError, "transform_source_frames(): frames must be >= 1, got ", frames);
+  if (const auto* w = std::get_if<DistinctWindow>(&t)) return frames + 2 * w->offset;
+  if (const auto* r = std::get_if<RateWarp>(&t)) return rate_warp_source_frames(frames, r->rate);
+  return frames;
+}
+
 /// "shift(+2)", "window(-4)", "rate(1.25)", "null", "identity" (for result tables).
 inline std::string to_string(const FutureTransform& t) {
   struct Visitor {

@@ -62,7 +62,7 @@ enum class ActPrecision { f32, f16 };
 
 struct ResidualActorOptions {
   index_t feature_dim = 256;               ///< BC features per step
-  index_t cond_dim = 256;                  ///< d_g, the future condition g
+  index_t cond_dim = 256;                  ///< d_g, the future condition g (0: a NoFuture base policy)
   index_t action_dim = 7;                  ///< arm dims then the gripper (last)
   std::vector<index_t> hidden = {512, 512, 256};
   std::vector<double> delta_scale = default_delta_scale();  ///< one limit per action dim
@@ -84,7 +84,8 @@ namespace detail {
 inline void check_residual_sizes(const char* call, index_t feature_dim, index_t cond_dim, index_t action_dim,
                                  const std::vector<index_t>& hidden, double eps) {
   FEC_CHECK(feature_dim >= 1, ValueError, call, ": feature_dim must be >= 1, got ", feature_dim);
-  FEC_CHECK(cond_dim >= 1, ValueError, call, ": cond_dim must be >= 1, got ", cond_dim);
+  FEC_CHECK(cond_dim >= 0, ValueError, call, ": cond_dim must be >= 0 (0: a NoFuture base policy, no g), got ",
+            cond_dim);
   FEC_CHECK(action_dim >= 2, ValueError, call, ": action_dim must be >= 2 (arm dims then the gripper), got ",
             action_dim);
   FEC_CHECK(!hidden.empty(), ValueError, call, ": hidden must list at least one layer width");
