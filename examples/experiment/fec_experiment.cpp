@@ -23,6 +23,7 @@
 // from the record files. The same seeds give the same tables.
 #define STB_IMAGE_WRITE_IMPLEMENTATION
 #include <CLI/CLI.hpp>
+#include <charconv>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -668,6 +669,21 @@ class Experiment {
   std::map<std::pair<std::uint64_t, bool>, std::unique_ptr<kitchen::KitchenSfpPolicy>> sfps_;
 };
 
+/// A comma-separated list of non-negative integers (--seeds, --rl-hidden); a bad item is a
+/// ValueError naming the flag and the item.
+std::vector<std::uint64_t> parse_uint_list(const char* flag, const std::string& text) {
+  std::vector<std::uint64_t> out;
+  for (const std::string& item : kitchen::split_list(text)) {
+    std::uint64_t v = 0;
+    const auto [end, ec] = std::from_chars(item.data(), item.data() + item.size(), v);
+    FEC_CHECK(ec == std::errc() && end == item.data() + item.size(), ValueError, "fec-experiment: ", flag,
+              " takes comma-separated non-negative integers, got '", item, "' in '", text, "'");
+    out.push_back(v);
+  }
+  FEC_CHECK(!out.empty(), ValueError, "fec-experiment: ", flag, " lists nothing");
+  return out;
+}
+
 /// The first field where two fingerprints differ, for the message that refuses to mix runs.
 std::string first_difference(const nlohmann::json& a, const nlohmann::json& b) {
   for (const auto& [k, v] : a.items())
@@ -741,10 +757,7 @@ int main(int argc, char** argv) {
     set_num_threads(threads);
     Protocol p = experiment::preset_protocol(preset);
     if (!tasks_arg.empty()) p.tasks = kitchen::split_list(tasks_arg);
-    if (!seeds_arg.empty()) {
-      p.seeds.clear();
-      for (const auto& s : kitchen::split_list(seeds_arg)) p.seeds.push_back(std::stoull(s));
-    }
+    if (!seeds_arg.empty()) p.seeds = parse_uint_list("--seeds", seeds_arg);
     auto set = [](auto& field, auto value) {
       if (value >= 0) field = value;
     };
@@ -756,7 +769,7 @@ int main(int argc, char** argv) {
     set(p.codec_episodes, codec_episodes), set(p.vdm_episodes, vdm_episodes);
     if (!rl_hidden.empty()) {
       p.rl_hidden.clear();
-      for (const auto& h : kitchen::split_list(rl_hidden)) p.rl_hidden.push_back(std::stoll(h));
+      for (auto h : parse_uint_list("--rl-hidden", rl_hidden)) p.rl_hidden.push_back(static_cast<std::int64_t>(h));
     }
     if (!nofuture.empty()) p.nofuture = nofuture;
     std::unique_ptr<grounding::Reasoner> reasoner;
