@@ -13,6 +13,9 @@
 #                                            (--all: those too); ARGS go to ctest
 #   bash cmake/fec.sh bench [-- ARGS]        the same for the benchmarks (bench preset, with
 #                                            libtorch side by side); ARGS go to each program
+#   bash cmake/fec.sh fuzz [SECONDS]         install clang and libFuzzer, build the fuzz preset,
+#                                            run each fuzz target for SECONDS (default 60) or
+#                                            1,000,000 executions (tests/fuzz/run_fuzzers.sh)
 #   bash cmake/fec.sh deps [--bench]         only install the missing Debian packages
 #
 # Each preset builds in build/<preset> (CMakePresets.json). Environment: FEC_JOBS (parallel
@@ -26,6 +29,7 @@ packages=(build-essential cmake ninja-build pkg-config git libeigen3-dev nlohman
           libgtest-dev libgmock-dev libcli11-dev libstb-dev libcurl4-openssl-dev)
 bench_packages=(libbenchmark-dev libtorch-dev libopenblas0-pthread)
 test_packages=(chromium)
+fuzz_packages=(clang libclang-rt-14-dev)
 jobs=${FEC_JOBS:-$(nproc 2>/dev/null || echo 2)}
 
 say() { printf 'fec.sh: %s\n' "$*" >&2; }
@@ -119,10 +123,17 @@ cmd_bench() {
   done
 }
 
+cmd_fuzz() {
+  install_missing "${packages[@]}" "${fuzz_packages[@]}"
+  configure fuzz
+  cmake --build --preset fuzz -j "$jobs"
+  bash tests/fuzz/run_fuzzers.sh "$build" "${1:-60}"
+}
+
 command=${1:-help}
 [ $# -gt 0 ] && shift
 case "$command" in
-  quickstart|run|test|bench)
+  quickstart|run|test|bench|fuzz)
     "cmd_$command" "$@"
     ;;
   deps)

@@ -30,7 +30,9 @@ endfunction()
 file(GLOB fec_test_dirs LIST_DIRECTORIES true RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}
      ${CMAKE_CURRENT_SOURCE_DIR}/*)
 foreach(dir IN LISTS fec_test_dirs)
-  if(NOT IS_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${dir} OR dir STREQUAL "support" OR dir STREQUAL "data")
+  # fuzz/ holds the libFuzzer targets (FEC_BUILD_FUZZERS, added from the top level).
+  if(NOT IS_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${dir} OR dir STREQUAL "support" OR dir STREQUAL "data"
+     OR dir STREQUAL "fuzz")
     continue()
   endif()
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)

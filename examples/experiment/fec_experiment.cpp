@@ -134,7 +134,7 @@ class Experiment {
         bar.update(i + 1);
       }
       bar.finish();
-      FEC_CHECK(!demos_[t].empty(), ValueError, "fec-experiment: the expert failed all ", p_.demos,
+      FEC_CHECK(!demos_[t].empty(), ValueError, "the expert failed all ", p_.demos,
                 " demonstrations of ", task_name(t));
     }
     const double seconds = seconds_since(t0);
@@ -676,11 +676,11 @@ std::vector<std::uint64_t> parse_uint_list(const char* flag, const std::string& 
   for (const std::string& item : kitchen::split_list(text)) {
     std::uint64_t v = 0;
     const auto [end, ec] = std::from_chars(item.data(), item.data() + item.size(), v);
-    FEC_CHECK(ec == std::errc() && end == item.data() + item.size(), ValueError, "fec-experiment: ", flag,
+    FEC_CHECK(ec == std::errc() && end == item.data() + item.size(), ValueError, flag,
               " takes comma-separated non-negative integers, got '", item, "' in '", text, "'");
     out.push_back(v);
   }
-  FEC_CHECK(!out.empty(), ValueError, "fec-experiment: ", flag, " lists nothing");
+  FEC_CHECK(!out.empty(), ValueError, flag, " lists nothing");
   return out;
 }
 
@@ -705,6 +705,8 @@ int main(int argc, char** argv) {
   int demos = -1, eval_episodes = -1, robustness_episodes = -1, bc_epochs = -1, sfp_epochs = -1, max_steps = -1;
   int codec_steps = -1, vdm_steps = -1, sample_steps = -1, rl_eval_episodes = -1, codec_episodes = -1, vdm_episodes = -1;
   std::int64_t rl_steps = -1, rl_eval_every = -1, rl_warmup = -1, rl_update_after = -1, rl_batch = -1;
+  std::int64_t rl_critic_warmup = -1;
+  double rl_lr = -1, rl_critic_lr = -1;
   std::string nofuture, rl_hidden, reasoner_name = "rule";
 #if defined(FEC_HAS_CURL) && FEC_HAS_CURL
   grounding::HttpReasonerOptions http;
@@ -731,6 +733,9 @@ int main(int argc, char** argv) {
   app.add_option("--rl-warmup", rl_warmup, "BC+RL steps with uniform random residuals");
   app.add_option("--rl-update-after", rl_update_after, "BC+RL transitions before the first update");
   app.add_option("--rl-batch", rl_batch, "TD3 batch size");
+  app.add_option("--rl-lr", rl_lr, "BC+RL actor learning rate");
+  app.add_option("--rl-critic-lr", rl_critic_lr, "BC+RL critic learning rate");
+  app.add_option("--rl-critic-warmup", rl_critic_warmup, "TD3 updates that train the critics only before the actor moves");
   app.add_option("--rl-hidden", rl_hidden, "comma-separated hidden widths of the residual actor and critics");
   app.add_option("--codec-episodes", codec_episodes, "expert episodes per task the codec trains on");
   app.add_option("--vdm-episodes", vdm_episodes, "paired clips per task the video diffusion model trains on");
@@ -767,6 +772,7 @@ int main(int argc, char** argv) {
     set(p.rl_steps, rl_steps), set(p.rl_eval_every, rl_eval_every), set(p.rl_eval_episodes, rl_eval_episodes);
     set(p.rl_warmup, rl_warmup), set(p.rl_update_after, rl_update_after), set(p.rl_batch, rl_batch);
     set(p.codec_episodes, codec_episodes), set(p.vdm_episodes, vdm_episodes);
+    set(p.rl_lr, rl_lr), set(p.rl_critic_lr, rl_critic_lr), set(p.rl_critic_warmup, rl_critic_warmup);
     if (!rl_hidden.empty()) {
       p.rl_hidden.clear();
       for (auto h : parse_uint_list("--rl-hidden", rl_hidden)) p.rl_hidden.push_back(static_cast<std::int64_t>(h));
@@ -780,7 +786,7 @@ int main(int argc, char** argv) {
       reasoner = std::make_unique<grounding::HttpReasoner>(http);
       p.reasoner = "http " + http.model + " at " + http.endpoint;
 #else
-      FEC_CHECK(false, ValueError, "fec-experiment: built without libcurl; --reasoner http is not available");
+      FEC_CHECK(false, ValueError, "built without libcurl; --reasoner http is not available");
 #endif
     }
     for (const auto& t : p.tasks) kitchen::task_from_name(t);  // names every unknown task
@@ -794,14 +800,14 @@ int main(int argc, char** argv) {
         if (!fs::exists(fp)) experiment::write_text(fp, other.dump(2) + "\n");
         const auto mine = nlohmann::json::parse(experiment::read_text(fp));
         const std::string diff = first_difference(mine, other);
-        FEC_CHECK(diff.empty(), ValueError, "fec-experiment merge: ", d, " was run with another protocol: ", diff);
+        FEC_CHECK(diff.empty(), ValueError, "merge: ", d, " was run with another protocol: ", diff);
         store.merge_from(d);
       }
       p = Protocol::from_json(nlohmann::json::parse(experiment::read_text(fp)));
     } else if (fs::exists(fp)) {
       const auto old = nlohmann::json::parse(experiment::read_text(fp));
       const std::string diff = first_difference(p.to_json(), old);
-      FEC_CHECK(diff.empty(), ValueError, "fec-experiment: ", out, " holds a run with another protocol, field ", diff,
+      FEC_CHECK(diff.empty(), ValueError, out, " holds a run with another protocol, field ", diff,
                 "; use another --out or the same flags");
     } else {
       experiment::write_text(fp, p.to_json().dump(2) + "\n");

@@ -138,6 +138,23 @@ TEST(ExperimentStore, BadRecordLineNamesTheFileAndLine) {
   const fs::path d = temp_dir("bad");
   ex::write_text(d / "records" / "eval" / "x.jsonl", "{\"controller\":\"BC\"}\nnot json\n");
   EXPECT_TRUE(throws_with<fec::ParseError>([&] { ex::read_jsonl(d / "records" / "eval" / "x.jsonl"); }, {"x.jsonl", "line 2"}));
+  // A line that is JSON but not a record names the record type and the missing field.
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { ex::EpisodeRecord::from_json({{"controller", "BC"}}); },
+                                           {"EpisodeRecord::from_json()", "benchmark"}));
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { ex::CurvePoint::from_json(nlohmann::json::array()); },
+                                           {"CurvePoint::from_json()"}));
+  // A huge float where an integer belongs (found by fuzz_experiment_state: the conversion was
+  // undefined behaviour) and a negative seed are refused, naming the field.
+  nlohmann::json line = rec("BC", "open_drawer", "GTFuture", 42, 7, true).to_json();
+  line["seed"] = 5.01e86;
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { ex::EpisodeRecord::from_json(line); }, {"'seed'", "integer"}));
+  line["seed"] = -3;
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { ex::EpisodeRecord::from_json(line); }, {"'seed'", ">= 0", "-3"}));
+  line["seed"] = 42;
+  line["steps"] = 1e10;
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { ex::EpisodeRecord::from_json(line); }, {"'steps'"}));
+  line["steps"] = std::int64_t{1} << 40;  // an integer, but not an int
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { ex::EpisodeRecord::from_json(line); }, {"'steps'", "out of range"}));
   fs::remove_all(d);
 }
 
@@ -160,6 +177,9 @@ TEST(ExperimentProtocol, FingerprintRoundTripsAndBadValuesAreNamed) {
   j = p.to_json();
   j["demos"] = "many";
   EXPECT_TRUE(throws_with<fec::ParseError>([&] { ex::Protocol::from_json(j); }, {"demos"}));
+  j = p.to_json();
+  j["shifts"] = {0, 2.5};
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { ex::Protocol::from_json(j); }, {"shifts[1]", "integer"}));
   ex::Protocol bad = p;
   bad.windows = {7};
   EXPECT_TRUE(throws_with<fec::ValueError>([&] { bad.validate(); }, {"window", "7"}));

@@ -15,6 +15,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "experiment/json_fields.hpp"
 #include "fec/core/error.hpp"
 
 namespace fec::experiment {
@@ -73,14 +74,7 @@ struct Protocol {
   /// The inverse of to_json(); a missing or mistyped field is a ParseError naming it.
   static Protocol from_json(const nlohmann::json& j) {
     Protocol p;
-    auto get = [&](const char* key, auto& field) {
-      FEC_CHECK(j.contains(key), ParseError, "Protocol::from_json(): missing field '", key, "'");
-      try {
-        j.at(key).get_to(field);
-      } catch (const nlohmann::json::exception& e) {
-        FEC_CHECK(false, ParseError, "Protocol::from_json(): field '", key, "': ", e.what());
-      }
-    };
+    auto get = [&](const char* key, auto& field) { detail::read_field("Protocol::from_json()", j, key, field); };
     get("preset", p.preset), get("tasks", p.tasks), get("seeds", p.seeds), get("size", p.size);
     get("max_steps", p.max_steps), get("demos", p.demos), get("codec_steps", p.codec_steps);
     get("codec_episodes", p.codec_episodes), get("codec_batch", p.codec_batch), get("vdm_steps", p.vdm_steps);

@@ -23,10 +23,12 @@
 
 #include <nlohmann/json.hpp>
 
+#include "experiment/json_fields.hpp"
 #include "fec/core/error.hpp"
 #include "fec/io/atomic_file.hpp"
 
 namespace fec::experiment {
+
 
 /// One closed-loop evaluation episode.
 struct EpisodeRecord {
@@ -45,18 +47,20 @@ struct EpisodeRecord {
             {"transform", transform}, {"seed", seed}, {"episode", episode}, {"success", success},
             {"invalid", invalid}, {"steps", steps}};
   }
+  /// A missing or mistyped field is a ParseError naming it.
   static EpisodeRecord from_json(const nlohmann::json& j) {
+    constexpr const char* call = "EpisodeRecord::from_json()";
     EpisodeRecord r;
-    j.at("controller").get_to(r.controller);
-    j.at("benchmark").get_to(r.benchmark);
-    j.at("task").get_to(r.task);
-    j.at("condition").get_to(r.condition);
-    j.at("transform").get_to(r.transform);
-    j.at("seed").get_to(r.seed);
-    j.at("episode").get_to(r.episode);
-    j.at("success").get_to(r.success);
-    j.at("invalid").get_to(r.invalid);
-    j.at("steps").get_to(r.steps);
+    detail::read_field(call, j, "controller", r.controller);
+    detail::read_field(call, j, "benchmark", r.benchmark);
+    detail::read_field(call, j, "task", r.task);
+    detail::read_field(call, j, "condition", r.condition);
+    detail::read_field(call, j, "transform", r.transform);
+    detail::read_field(call, j, "seed", r.seed);
+    detail::read_field(call, j, "episode", r.episode);
+    detail::read_field(call, j, "success", r.success);
+    detail::read_field(call, j, "invalid", r.invalid);
+    detail::read_field(call, j, "steps", r.steps);
     return r;
   }
 };
@@ -72,13 +76,14 @@ struct CurvePoint {
             {"success", success}};
   }
   static CurvePoint from_json(const nlohmann::json& j) {
+    constexpr const char* call = "CurvePoint::from_json()";
     CurvePoint c;
-    j.at("benchmark").get_to(c.benchmark);
-    j.at("task").get_to(c.task);
-    j.at("condition").get_to(c.condition);
-    j.at("seed").get_to(c.seed);
-    j.at("step").get_to(c.step);
-    j.at("success").get_to(c.success);
+    detail::read_field(call, j, "benchmark", c.benchmark);
+    detail::read_field(call, j, "task", c.task);
+    detail::read_field(call, j, "condition", c.condition);
+    detail::read_field(call, j, "seed", c.seed);
+    detail::read_field(call, j, "step", c.step);
+    detail::read_field(call, j, "success", c.success);
     return c;
   }
 };

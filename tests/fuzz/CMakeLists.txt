@@ -1,0 +1,14 @@
+# libFuzzer targets (FEC_BUILD_FUZZERS; the fuzz preset, clang): each reads what fec loads from
+# elsewhere, under AddressSanitizer and UndefinedBehaviorSanitizer, from the seed corpus in
+# corpus/<name>/. run_fuzzers.sh runs each for a bounded time (cmake/fec.sh fuzz; .ci/run).
+if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  message(FATAL_ERROR "FEC_BUILD_FUZZERS needs clang (libFuzzer): configure with the fuzz preset")
+endif()
+set(fec_fuzz_flags -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
+foreach(name safetensors grounding_json experiment_state)
+  add_executable(fuzz_${name} fuzz_${name}.cpp)
+  target_link_libraries(fuzz_${name} PRIVATE fec::fec)
+  target_compile_options(fuzz_${name} PRIVATE ${fec_fuzz_flags})
+  target_link_options(fuzz_${name} PRIVATE ${fec_fuzz_flags})
+endforeach()
+target_include_directories(fuzz_experiment_state PRIVATE ${PROJECT_SOURCE_DIR}/examples/experiment)
