@@ -2,12 +2,15 @@
 // back exactly; replaying the stored actions reproduces the stored states and frames.
 #include <gtest/gtest.h>
 
+#include <functional>
+
 #include <filesystem>
 #include <fstream>
 
 #include <kitchen/dataset.hpp>
 
 #include "kitchen_test_util.hpp"
+#include "support/expect_error.hpp"
 
 using namespace fec::kitchen;
 using fec::kitchen::test::same_state;
@@ -101,6 +104,36 @@ TEST(KitchenDataset, BadDatasetsAreClearErrors) {
   Episode broken = record_episode(TaskId::turn_on_led, 0, {.width = 16, .height = 16});
   broken.actions.pop_back();
   EXPECT_THROW(save_dataset(dir, {broken}), fec::ValueError);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(KitchenDataset, MistypedIndexFieldsAndPathsOutsideTheFolderAreParseErrors) {
+  // Found by fuzz_kitchen_dataset: a non-object index and mistyped fields escaped as nlohmann's
+  // exceptions, and a float seed was converted with undefined behaviour.
+  const auto dir = temp_dir("fec_kitchen_mistyped_dataset");
+  std::filesystem::create_directories(dir);
+  save_dataset(dir, {record_episode(TaskId::turn_on_led, 0, {.width = 16, .height = 16})});
+  const nlohmann::json good = nlohmann::json::parse(std::ifstream(dir / "index.json"));
+  auto with = [&](const std::function<void(nlohmann::json&)>& edit) {
+    nlohmann::json j = good;
+    edit(j);
+    std::ofstream(dir / "index.json") << j.dump();
+  };
+  using fec::testing::throws_with;
+  with([](nlohmann::json& j) { j = 42; });
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { load_dataset(dir); }, {"load_dataset()", "is not a"}));
+  with([](nlohmann::json& j) { j["version"] = 1.0e300; });
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { load_dataset(dir); }, {"version 1 index"}));
+  with([](nlohmann::json& j) { j["episodes"][0]["seed"] = 5.0e86; });
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { load_dataset(dir); }, {"episode entry", "'seed'"}));
+  with([](nlohmann::json& j) { j["episodes"][0]["gripper_frames"] = 3; });
+  EXPECT_TRUE(throws_with<fec::ParseError>([&] { load_dataset(dir); }, {"'gripper_frames'"}));
+  for (const char* file : {"../episode_00000.safetensors", "/etc/passwd", "..", ""}) {
+    with([&](nlohmann::json& j) { j["episodes"][0]["file"] = file; });
+    EXPECT_TRUE(throws_with<fec::ParseError>([&] { load_dataset(dir); }, {"'file' must name a file"})) << file;
+  }
+  with([](nlohmann::json&) {});
+  EXPECT_EQ(load_dataset(dir).size(), 1u);
   std::filesystem::remove_all(dir);
 }
 

@@ -225,8 +225,14 @@ inline std::vector<Episode> load_dataset(const std::filesystem::path& dir) {
   } catch (const nlohmann::json::exception& e) {
     fail<ParseError>("load_dataset(): '", index_path.string(), "' is not JSON: ", e.what());
   }
-  FEC_CHECK(index.value("format", "") == kDatasetFormat && index.value("version", 0) == kDatasetVersion, ParseError,
-            "load_dataset(): '", index_path.string(), "' is not a ", kDatasetFormat, " version ", kDatasetVersion, " index");
+  // Types are checked before values are read: nlohmann's value()/get<>() throw their own
+  // exceptions on a wrong type and convert an out-of-range float to an integer with undefined
+  // behaviour (fuzz_kitchen_dataset found both).
+  const bool format_ok = index.is_object() && index.contains("format") && index["format"].is_string() &&
+                         index["format"].get<std::string>() == kDatasetFormat && index.contains("version") &&
+                         index["version"].is_number_integer() && index["version"].get<std::int64_t>() == kDatasetVersion;
+  FEC_CHECK(format_ok, ParseError, "load_dataset(): '", index_path.string(), "' is not a ", kDatasetFormat, " version ",
+            kDatasetVersion, " index");
   FEC_CHECK(index.contains("episodes") && index["episodes"].is_array(), ParseError, "load_dataset(): '",
             index_path.string(), "' has no 'episodes' array");
   std::vector<Episode> out;
@@ -236,11 +242,18 @@ inline std::vector<Episode> load_dataset(const std::filesystem::path& dir) {
     try {
       file = entry.at("file").get<std::string>();
       ep.task = task_from_name(entry.at("task").get<std::string>());
+      FEC_CHECK(entry.at("seed").is_number_unsigned(), ParseError, "'seed' must be a non-negative integer");
       ep.seed = entry.at("seed").get<std::uint64_t>();
+      // A file name inside the dataset folder, as save_dataset() writes it: no folders, no "..".
+      FEC_CHECK(!file.empty() && file.find('/') == std::string::npos && file.find('\\') == std::string::npos &&
+                    file != "." && file != "..",
+                ParseError, "'file' must name a file in the dataset folder, got '", file, "'");
+      FEC_CHECK(!entry.contains("gripper_frames") || entry.at("gripper_frames").is_boolean(), ParseError,
+                "'gripper_frames' must be true or false");
       ep.instruction = entry.at("instruction").get<std::string>();
     } catch (const nlohmann::json::exception& e) {
       fail<ParseError>("load_dataset(): episode entry ", entry.dump(), ": ", e.what());
-    } catch (const ValueError& e) {
+    } catch (const Error& e) {  // ValueError (an unknown task), ParseError (the checks above)
       fail<ParseError>("load_dataset(): episode entry ", entry.dump(), ": ", e.what());
     }
     const io::SafetensorsFile f = io::SafetensorsFile::open(dir / file);
