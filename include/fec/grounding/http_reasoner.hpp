@@ -290,7 +290,10 @@ class HttpReasoner : public Reasoner {
       try {
         Ontology merged = ontology;
         int added = 0;
-        for (const auto& [name, entry] : (*ex.content)["tasks"].items()) {
+        for (const auto& item : (*ex.content)["tasks"].items()) {
+          // Not a structured binding: clang 14 refuses to capture one in the lambda below.
+          const std::string name = item.key();
+          const nlohmann::json& entry = item.value();
           auto it = std::find_if(merged.tasks.begin(), merged.tasks.end(), [&](const Task& t) { return t.name == name; });
           FEC_CHECK(it != merged.tasks.end(), ValueError, "HttpReasoner::enrich(): the answer names unknown task '",
                     name, "'");
@@ -353,6 +356,30 @@ class HttpReasoner : public Reasoner {
     return v;
   }
 
+  /// The JSON answer inside a chat-completion envelope `body`, checked against `schema`: what
+  /// the reasoner does with every server response (public for tests and fuzz_http_response).
+  /// Throws ParseError.
+  static nlohmann::json answer_of(const std::string& body, const nlohmann::json& schema) {
+    constexpr std::string_view call = "HttpReasoner";
+    const nlohmann::json env = detail::parse_bounded(call, body, "the response body");
+    FEC_CHECK(env.is_object() && env.contains("choices") && env["choices"].is_array() && !env["choices"].empty(),
+              ParseError, call, ": the response has no choices");
+    const auto& choice = env["choices"][0];
+    FEC_CHECK(choice.is_object() && choice.contains("message") && choice["message"].is_object(), ParseError, call,
+              ": the first choice has no message");
+    const auto& msg = choice["message"];
+    if (auto rf = msg.find("refusal"); rf != msg.end() && !rf->is_null())
+      fail<ParseError>(call, ": the model refused: ", detail::preview(*rf));
+    if (auto fr = choice.find("finish_reason"); fr != choice.end() && fr->is_string())
+      FEC_CHECK(fr->get<std::string>() == "stop", ParseError, call, ": the answer is truncated or cut (finish_reason ",
+                fr->get<std::string>(), ")");
+    FEC_CHECK(msg.contains("content") && msg["content"].is_string(), ParseError, call,
+              ": the message content is not a string");
+    const nlohmann::json answer = detail::parse_bounded(call, msg["content"].get<std::string>(), "the answer");
+    detail::validate_schema("HttpReasoner answer", schema, answer, "");
+    return answer;
+  }
+
  private:
   std::string api_key() const {
     if (options_.api_key_env.empty()) return {};
@@ -403,28 +430,6 @@ class HttpReasoner : public Reasoner {
       return ex;
     }
     return ex;
-  }
-
-  /// The JSON answer inside a chat-completion envelope, schema-checked. Throws ParseError.
-  static nlohmann::json answer_of(const std::string& body, const nlohmann::json& schema) {
-    constexpr std::string_view call = "HttpReasoner";
-    const nlohmann::json env = detail::parse_bounded(call, body, "the response body");
-    FEC_CHECK(env.is_object() && env.contains("choices") && env["choices"].is_array() && !env["choices"].empty(),
-              ParseError, call, ": the response has no choices");
-    const auto& choice = env["choices"][0];
-    FEC_CHECK(choice.is_object() && choice.contains("message") && choice["message"].is_object(), ParseError, call,
-              ": the first choice has no message");
-    const auto& msg = choice["message"];
-    if (auto rf = msg.find("refusal"); rf != msg.end() && !rf->is_null())
-      fail<ParseError>(call, ": the model refused: ", detail::preview(*rf));
-    if (auto fr = choice.find("finish_reason"); fr != choice.end() && fr->is_string())
-      FEC_CHECK(fr->get<std::string>() == "stop", ParseError, call, ": the answer is truncated or cut (finish_reason ",
-                fr->get<std::string>(), ")");
-    FEC_CHECK(msg.contains("content") && msg["content"].is_string(), ParseError, call,
-              ": the message content is not a string");
-    const nlohmann::json answer = detail::parse_bounded(call, msg["content"].get<std::string>(), "the answer");
-    detail::validate_schema("HttpReasoner answer", schema, answer, "");
-    return answer;
   }
 
   HttpReasonerOptions options_;
