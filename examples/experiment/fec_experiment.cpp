@@ -247,7 +247,14 @@ class Experiment {
   /// The generated future clip (16 frames) of an episode of task t from `seed`.
   std::vector<Image> generate_future(index_t t, std::uint64_t seed, nlohmann::json* spec_out = nullptr) {
     const auto& info = kitchen::task_info(tasks_[t]);
-    const std::vector<Image> twin = twin_video(t, seed, spec_out);
+    std::vector<Image> twin;
+    if (p_.gen_twin == "expert") {  // the oracle of the twin's timing (analysis): the expert's robot-free frames
+      const Episode ep = kitchen::record_episode(tasks_[t], seed, record_options());
+      for (int i : kitchen::clip_steps(ep.steps(), 16)) twin.push_back(ep.robot_free_frames[static_cast<std::size_t>(i)]);
+      if (spec_out) *spec_out = {{"source", "expert_twin"}, {"steps", ep.steps()}};
+    } else {
+      twin = twin_video(t, seed, spec_out);
+    }
     const kitchen::Camera cam = kitchen::static_camera(info.scene, p_.size, p_.size);
     const Image first = renderer_.render(kitchen::sample_initial_state(tasks_[t], seed), cam, /*with_robot=*/true);
     diffusion::SamplerOptions so{};
@@ -707,7 +714,7 @@ int main(int argc, char** argv) {
   std::int64_t rl_steps = -1, rl_eval_every = -1, rl_warmup = -1, rl_update_after = -1, rl_batch = -1;
   std::int64_t rl_critic_warmup = -1;
   double rl_lr = -1, rl_critic_lr = -1;
-  std::string nofuture, rl_hidden, reasoner_name = "rule";
+  std::string nofuture, rl_hidden, reasoner_name = "rule", gen_twin;
 #if defined(FEC_HAS_CURL) && FEC_HAS_CURL
   grounding::HttpReasonerOptions http;
 #endif
@@ -741,6 +748,8 @@ int main(int argc, char** argv) {
   app.add_option("--vdm-episodes", vdm_episodes, "paired clips per task the video diffusion model trains on");
   app.add_option("--nofuture", nofuture, "NoFuture column: model (trained without g) or static (null clip)")
       ->check(CLI::IsMember({"model", "static"}));
+  app.add_option("--gen-twin", gen_twin, "GenFuture's twin video: grounding (the paper's) or expert (an oracle of its timing)")
+      ->check(CLI::IsMember({"grounding", "expert"}));
   app.add_option("--reasoner", reasoner_name, "task grounding: rule (embedded) or http (an OpenAI-compatible server)")
       ->check(CLI::IsMember({"rule", "http"}));
 #if defined(FEC_HAS_CURL) && FEC_HAS_CURL
@@ -778,6 +787,7 @@ int main(int argc, char** argv) {
       for (auto h : parse_uint_list("--rl-hidden", rl_hidden)) p.rl_hidden.push_back(static_cast<std::int64_t>(h));
     }
     if (!nofuture.empty()) p.nofuture = nofuture;
+    if (!gen_twin.empty()) p.gen_twin = gen_twin;
     std::unique_ptr<grounding::Reasoner> reasoner;
     if (reasoner_name == "rule") {
       reasoner = std::make_unique<grounding::RuleReasoner>();

@@ -187,6 +187,9 @@ TEST(ExperimentProtocol, FingerprintRoundTripsAndBadValuesAreNamed) {
   bad.nofuture = "zero";
   EXPECT_TRUE(throws_with<fec::ValueError>([&] { bad.validate(); }, {"nofuture", "zero"}));
   bad = p;
+  bad.gen_twin = "oracle";
+  EXPECT_TRUE(throws_with<fec::ValueError>([&] { bad.validate(); }, {"gen_twin", "oracle"}));
+  bad = p;
   bad.rl_buffer = 10;
   EXPECT_TRUE(throws_with<fec::ValueError>([&] { bad.validate(); }, {"rl_buffer 10", "rl_batch 256"}));
   EXPECT_TRUE(throws_with<fec::ValueError>([&] { ex::preset_protocol("huge"); }, {"huge"}));

@@ -35,6 +35,10 @@ struct Protocol {
   int sample_steps = 20;               ///< DDIM steps per generated clip (paper: 20)
   std::string nominal_length = "median_demo";  ///< how a 16-frame generated clip is spread over an episode
   std::string reasoner = "rule";       ///< task grounding: "rule", or "http <model> at <endpoint>"
+  /// GenFuture's twin video: "grounding" (the TaskSpec's robot-free rollout, the paper's
+  /// pipeline) or "expert" (the robot-free frames of the expert's demonstration from the same
+  /// seed: an oracle of the twin's timing, for analysis).
+  std::string gen_twin = "grounding";
 
   // Controllers.
   int bc_epochs = 80, bc_patience = 10;
@@ -61,7 +65,7 @@ struct Protocol {
             {"demos", demos}, {"codec_steps", codec_steps}, {"codec_episodes", codec_episodes},
             {"codec_batch", codec_batch}, {"vdm_steps", vdm_steps}, {"vdm_episodes", vdm_episodes},
             {"vdm_batch", vdm_batch}, {"vdm_lr", vdm_lr}, {"sample_steps", sample_steps},
-            {"nominal_length", nominal_length}, {"reasoner", reasoner}, {"bc_epochs", bc_epochs}, {"bc_patience", bc_patience},
+            {"nominal_length", nominal_length}, {"reasoner", reasoner}, {"gen_twin", gen_twin}, {"bc_epochs", bc_epochs}, {"bc_patience", bc_patience},
             {"sfp_epochs", sfp_epochs}, {"sfp_patience", sfp_patience}, {"nofuture", nofuture},
             {"rl_steps", rl_steps}, {"rl_warmup", rl_warmup}, {"rl_update_after", rl_update_after},
             {"rl_eval_every", rl_eval_every}, {"rl_eval_episodes", rl_eval_episodes}, {"rl_batch", rl_batch},
@@ -79,7 +83,7 @@ struct Protocol {
     get("max_steps", p.max_steps), get("demos", p.demos), get("codec_steps", p.codec_steps);
     get("codec_episodes", p.codec_episodes), get("codec_batch", p.codec_batch), get("vdm_steps", p.vdm_steps);
     get("vdm_episodes", p.vdm_episodes), get("vdm_batch", p.vdm_batch), get("vdm_lr", p.vdm_lr);
-    get("sample_steps", p.sample_steps), get("nominal_length", p.nominal_length), get("reasoner", p.reasoner);
+    get("sample_steps", p.sample_steps), get("nominal_length", p.nominal_length), get("reasoner", p.reasoner), get("gen_twin", p.gen_twin);
     get("bc_epochs", p.bc_epochs);
     get("bc_patience", p.bc_patience), get("sfp_epochs", p.sfp_epochs), get("sfp_patience", p.sfp_patience);
     get("nofuture", p.nofuture), get("rl_steps", p.rl_steps), get("rl_warmup", p.rl_warmup);
@@ -109,6 +113,8 @@ struct Protocol {
               sfp_epochs);
     FEC_CHECK(nofuture == "model" || nofuture == "static", ValueError, call,
               ": nofuture must be 'model' or 'static', got '", nofuture, "'");
+    FEC_CHECK(gen_twin == "grounding" || gen_twin == "expert", ValueError, call,
+              ": gen_twin must be 'grounding' or 'expert', got '", gen_twin, "'");
     FEC_CHECK(nominal_length == "median_demo", ValueError, call, ": nominal_length must be 'median_demo', got '",
               nominal_length, "'");
     FEC_CHECK(rl_steps >= 1 && rl_eval_every >= 1 && rl_eval_episodes >= 1 && rl_batch >= 1, ValueError, call,
