@@ -148,6 +148,7 @@ class Experiment {
   /// The length a generated clip is spread over for task t: the median length of its training
   /// demonstrations (the nominal duration, known at deployment from the training data).
   int nominal_length(index_t t) {
+    if (!nominal_lengths_.empty()) return nominal_lengths_[static_cast<std::size_t>(t)];
     const std::string name = "demo_lengths";
     unit(name, [&] {
       nlohmann::json lengths;
@@ -159,7 +160,9 @@ class Experiment {
       }
       return nlohmann::json{{"median_steps", lengths}};
     });
-    return store_.info(name)->at("median_steps").at(task_name(t)).get<int>();
+    const nlohmann::json lengths = store_.info(name)->at("median_steps");  // read once, not per episode
+    for (index_t k = 0; k < n_tasks(); ++k) nominal_lengths_.push_back(lengths.at(task_name(k)).get<int>());
+    return nominal_lengths_[static_cast<std::size_t>(t)];
   }
 
   // ------------------------------------------------------------------------------------------
@@ -528,15 +531,21 @@ class Experiment {
     unit(unit_name, [&] {
       std::vector<EpisodeRecord> records;
       const auto grid = transforms();
+      constexpr FutureCondition conditions[] = {FutureCondition::gt_future, FutureCondition::gen_future};
+      // Each episode's future, read once for all the transforms.
+      std::vector<Episode> sources;
+      for (FutureCondition c : conditions)
+        for (int i = 0; i < p_.robustness_episodes; ++i) sources.push_back(future_source(t, eval_seed(t, i), c));
       ProgressBar bar(unit_name, static_cast<long>(grid.size()) * 2 * p_.robustness_episodes, stderr, progress_);
       int done = 0;
       for (const auto& tr : grid) {
         kitchen::BCEvalOptions opt = eval_opt_;
         opt.transform = tr;
-        for (FutureCondition c : {FutureCondition::gt_future, FutureCondition::gen_future})
+        for (std::size_t ci = 0; ci < 2; ++ci)
           for (int i = 0; i < p_.robustness_episodes; ++i) {
+            const FutureCondition c = conditions[ci];
             const std::uint64_t s = eval_seed(t, i);
-            const Episode src = future_source(t, s, c);
+            const Episode& src = sources[ci * static_cast<std::size_t>(p_.robustness_episodes) + static_cast<std::size_t>(i)];
             const auto r = kitchen::run_bc_episode(bc(seed, true), tasks_[t], t, s, c, &src, opt);
             records.push_back(record("BC", t, c, seed, s, r.success, r.invalid, r.steps, conditioning::to_string(tr)));
             bar.update(++done);
@@ -665,6 +674,7 @@ class Experiment {
   std::vector<TaskId> tasks_;
   kitchen::BCEvalOptions eval_opt_;
   std::vector<std::vector<Episode>> demos_;
+  std::vector<int> nominal_lengths_;  ///< per task, from the demo_lengths unit
   double nested_seconds_ = 0;
   std::unique_ptr<diffusion::LatentAutoencoder<float>> codec_;
   std::unique_ptr<diffusion::VideoUNet<float>> unet_;

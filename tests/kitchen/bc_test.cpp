@@ -3,8 +3,8 @@
 // and future indexing, and refused policies and futures.
 #include <gtest/gtest.h>
 
-#include "fec/encoders/conv_encoder.hpp"
 #include "kitchen/bc.hpp"
+#include "kitchen_test_util.hpp"
 #include "support/expect_error.hpp"
 
 namespace FEC_TEST_UNIT {
@@ -12,25 +12,11 @@ namespace FEC_TEST_UNIT {
 using fec::index_t;
 using fec::Tensor;
 using fec::Var;
-using Encoder = fec::encoders::ConvEncoder<float>;
-using Policy = fec::policy::BCPolicy<Encoder>;
+using Policy = fec::kitchen::test::SmallBCPolicy;
 namespace kitchen = fec::kitchen;
 using fec::testing::throws_with;
 
-Policy small_policy(index_t proprio = kitchen::kProprioDim, bool future = true) {
-  fec::Generator gen(0);
-  Encoder e({.in_channels = 3, .width = 4, .depth = 3, .max_width = 8, .embedding_dim = 6, .groups = 0, .pool_size = 2},
-            gen);
-  fec::policy::BCPolicyOptions o;
-  o.history = 3;
-  o.proprio_dim = proprio;
-  o.use_future = future;
-  o.future = {.frames = 4, .bins = 2, .cond_dim = 5};
-  o.num_tasks = 2;
-  o.hidden = {16};
-  o.obs_dim = 8;
-  return Policy(std::move(e), o, gen);
-}
+using fec::kitchen::test::small_bc_policy;
 
 kitchen::RecordOptions small_record() { return {.width = 16, .height = 16}; }
 
@@ -50,17 +36,17 @@ TEST(KitchenBC, EpisodeAsDemonstration) {
   EXPECT_FLOAT_EQ(d.proprio.at({4, 6}), float(ep.states[4].ee.opening));
   EXPECT_FLOAT_EQ(d.actions.at({3, 6}), float(ep.actions[3][6]));
   // It fits a dataset of a policy with the kitchen's sizes and is refused by another.
-  Policy p = small_policy();
+  Policy p = small_bc_policy();
   fec::policy::BCDataset<float> data(p);
   data.add(p, d);
   EXPECT_EQ(data.num_samples(), ep.steps());
-  Policy q = small_policy(5);
+  Policy q = small_bc_policy(5);
   fec::policy::BCDataset<float> other(q);
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { other.add(q, d); }, {"proprioception [", ", 5]"}));
 }
 
 TEST(KitchenBC, ControllerKeepsTheHistoryAndReadsTheFuture) {
-  Policy p = small_policy();
+  Policy p = small_bc_policy();
   const kitchen::Episode demo = kitchen::record_episode(kitchen::TaskId::open_drawer, 5, small_record());
   kitchen::KitchenEnv env({.task = "open_drawer", .render = true, .width = 16, .height = 16});
   kitchen::BCController<Policy> c(p, 0);
@@ -96,7 +82,7 @@ TEST(KitchenBC, ControllerKeepsTheHistoryAndReadsTheFuture) {
 TEST(KitchenBC, ControllerAppliesTheTemporalTransformToTheFuture) {
   // Rate warp 1.25 over T = 4: the controller reads rint(1.25 * 3) + 1 = 5 frames of the future
   // window (rint(linspace(t+1, L, 5))) and keeps those at rint(1.25 i) = 0, 1, 2, 4.
-  Policy p = small_policy();
+  Policy p = small_bc_policy();
   const kitchen::Episode demo = kitchen::record_episode(kitchen::TaskId::open_drawer, 5, small_record());
   kitchen::KitchenEnv env({.task = "open_drawer", .render = true, .width = 16, .height = 16});
   kitchen::BCController<Policy> c(p, 0);
@@ -139,10 +125,10 @@ TEST(KitchenBC, FutureEpisodeStretchesAClipOverTheNominalLength) {
 }
 
 TEST(KitchenBC, RefusesPoliciesAndFuturesThatDoNotFit) {
-  Policy wrong = small_policy(5);
+  Policy wrong = small_bc_policy(5);
   EXPECT_TRUE(throws_with<fec::ShapeError>([&] { kitchen::BCController<Policy>(wrong, 0); },
                                            {"8 proprioception values", "1 cameras, 5"}));
-  Policy p = small_policy();
+  Policy p = small_bc_policy();
   EXPECT_TRUE(throws_with<fec::ValueError>([&] { kitchen::BCController<Policy>(p, 2); }, {"task id 2", "0..1"}));
   kitchen::KitchenEnv env({.task = "turn_on_led", .render = true, .width = 16, .height = 16});
   kitchen::BCController<Policy> c(p, 0);

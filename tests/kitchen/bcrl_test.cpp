@@ -3,33 +3,20 @@
 // given provider for GenFuture and WrongFuture (refused without one), none for NoFuture.
 #include <gtest/gtest.h>
 
-#include "fec/encoders/conv_encoder.hpp"
 #include "kitchen/bcrl.hpp"
+#include "kitchen_test_util.hpp"
 #include "support/expect_error.hpp"
 
 namespace FEC_TEST_UNIT {
 
 using fec::index_t;
 using fec::Tensor;
-using Encoder = fec::encoders::ConvEncoder<float>;
-using Policy = fec::policy::BCPolicy<Encoder>;
+using Policy = fec::kitchen::test::SmallBCPolicy;
 namespace kitchen = fec::kitchen;
 using fec::conditioning::FutureCondition;
 using fec::testing::throws_with;
 
-Policy small_policy() {
-  fec::Generator gen(0);
-  Encoder e({.in_channels = 3, .width = 4, .depth = 3, .max_width = 8, .embedding_dim = 6, .groups = 0, .pool_size = 2},
-            gen);
-  fec::policy::BCPolicyOptions o;
-  o.history = 2;
-  o.proprio_dim = kitchen::kProprioDim;
-  o.future = {.frames = 4, .bins = 2, .cond_dim = 5};
-  o.num_tasks = 2;
-  o.hidden = {16};
-  o.obs_dim = 8;
-  return Policy(std::move(e), o, gen);
-}
+using fec::kitchen::test::small_bc_policy;
 
 const kitchen::BCEvalOptions kOpt{.max_steps = 20, .record = {.width = 16, .height = 16}};
 
@@ -39,7 +26,7 @@ std::vector<float> g_of(const kitchen::ResidualKitchenTask<Policy>& task) {
 }
 
 TEST(KitchenResidualTask, FutureComesFromTheProviderOfTheCondition) {
-  Policy p = small_policy();
+  Policy p = small_bc_policy();
   // GTFuture by default: the expert's demonstration of the seed, as a provider returning it gives.
   kitchen::ResidualKitchenTask<Policy> gt(p, kitchen::TaskId::open_drawer, 0, FutureCondition::gt_future, kOpt);
   gt.reset(3);
@@ -67,7 +54,7 @@ TEST(KitchenResidualTask, FutureComesFromTheProviderOfTheCondition) {
 }
 
 TEST(KitchenResidualTask, GeneratedAndWrongFuturesNeedAProvider) {
-  Policy p = small_policy();
+  Policy p = small_bc_policy();
   for (FutureCondition c : {FutureCondition::gen_future, FutureCondition::wrong_future})
     EXPECT_TRUE(throws_with<fec::ValueError>(
         [&] { kitchen::ResidualKitchenTask<Policy>(p, kitchen::TaskId::open_drawer, 0, c, kOpt); },

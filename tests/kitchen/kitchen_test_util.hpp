@@ -3,9 +3,31 @@
 
 #include <gtest/gtest.h>
 
+#include <kitchen/bc.hpp>
 #include <kitchen/env.hpp>
 
+#include "fec/encoders/conv_encoder.hpp"
+
 namespace fec::kitchen::test {
+
+using SmallBCPolicy = policy::BCPolicy<encoders::ConvEncoder<float>>;
+
+/// A tiny future-conditioned BC policy for the kitchen's 16x16 frames (K = 3, T = 4, B = 2,
+/// d_g = 5, two tasks): fast to run, the kitchen's proprioception unless `proprio` says otherwise.
+inline SmallBCPolicy small_bc_policy(index_t proprio = kProprioDim, bool future = true) {
+  Generator gen(0);
+  encoders::ConvEncoder<float> e(
+      {.in_channels = 3, .width = 4, .depth = 3, .max_width = 8, .embedding_dim = 6, .groups = 0, .pool_size = 2}, gen);
+  policy::BCPolicyOptions o;
+  o.history = 3;
+  o.proprio_dim = proprio;
+  o.use_future = future;
+  o.future = {.frames = 4, .bins = 2, .cond_dim = 5};
+  o.num_tasks = 2;
+  o.hidden = {16};
+  o.obs_dim = 8;
+  return SmallBCPolicy(std::move(e), o, gen);
+}
 
 /// Exact equality of two states (every field), through their full JSON plus the fields the
 /// JSON does not carry.

@@ -154,7 +154,6 @@ class KitchenObserver {
     using conditioning::FutureCondition;
     const auto& po = policy_->options();
     condition_ = condition;
-    transform_ = transform;
     if (po.use_future) {
       source_frames_ = conditioning::transform_source_frames(transform, po.future.frames);
       pick_ = conditioning::transform_indices(transform, source_frames_, po.future.frames);  // checks the transform
@@ -231,9 +230,8 @@ class KitchenObserver {
   const char* owner_;
   std::vector<index_t> task_ids_;
   conditioning::FutureCondition condition_ = conditioning::FutureCondition::gt_future;
-  conditioning::FutureTransform transform_ = conditioning::Identity{};
   index_t source_frames_ = 0;
-  std::vector<index_t> pick_;  ///< transform_indices of transform_
+  std::vector<index_t> pick_;  ///< transform_indices() of begin()'s transform
   Tensor<float> frame_, current_, hist_, prop_, clip_, future_emb_;
   index_t future_steps_ = 0;
 };
