@@ -16,6 +16,12 @@
 #   bash cmake/fec.sh fuzz [SECONDS]         install clang and libFuzzer, build the fuzz preset,
 #                                            run each fuzz target for SECONDS (default 60) or
 #                                            1,000,000 executions (tests/fuzz/run_fuzzers.sh)
+#   bash cmake/fec.sh asan [-- ARGS]         the default test run under AddressSanitizer and
+#                                            UndefinedBehaviorSanitizer (asan preset, GCC)
+#   bash cmake/fec.sh tsan [-- ARGS]         the threaded tests under ThreadSanitizer (tsan
+#                                            preset: clang, LLVM's OpenMP with Archer)
+#   bash cmake/fec.sh tidy                   clang-tidy (.clang-tidy) over every public header
+#                                            (cmake/tidy_headers.cpp); any finding fails
 #   bash cmake/fec.sh deps [--bench]         only install the missing Debian packages
 #
 # Each preset builds in build/<preset> (CMakePresets.json). Environment: FEC_JOBS (parallel
@@ -30,6 +36,8 @@ packages=(build-essential cmake ninja-build pkg-config git libeigen3-dev nlohman
 bench_packages=(libbenchmark-dev libtorch-dev libopenblas0-pthread)
 test_packages=(chromium)
 fuzz_packages=(clang libclang-rt-14-dev)
+tsan_packages=(clang libclang-rt-14-dev libomp-14-dev)
+tidy_packages=(clang-tidy libomp-14-dev)
 jobs=${FEC_JOBS:-$(nproc 2>/dev/null || echo 2)}
 
 say() { printf 'fec.sh: %s\n' "$*" >&2; }
@@ -123,6 +131,30 @@ cmd_bench() {
   done
 }
 
+cmd_asan() {
+  if [ "${1:-}" = "--" ]; then shift; fi
+  install_missing "${packages[@]}" "${test_packages[@]}"
+  configure asan
+  cmake --build --preset asan -j "$jobs"
+  ctest --preset asan -j "$jobs" "$@"
+}
+
+cmd_tsan() {
+  if [ "${1:-}" = "--" ]; then shift; fi
+  install_missing "${packages[@]}" "${tsan_packages[@]}"
+  configure tsan
+  cmake --build --preset tsan -j "$jobs"
+  ctest --preset tsan -j "$jobs" "$@"
+}
+
+cmd_tidy() {
+  install_missing "${packages[@]}" "${tidy_packages[@]}"
+  # shellcheck disable=SC2046  # pkg-config prints several flags
+  clang-tidy --quiet cmake/tidy_headers.cpp -- -std=c++20 -I"$root/include" $(pkg-config --cflags eigen3) \
+    -fopenmp -DFEC_HAS_OPENMP=1 -DFEC_HAS_CURL=1
+  say "clang-tidy: no findings in include/fec"
+}
+
 cmd_fuzz() {
   install_missing "${packages[@]}" "${fuzz_packages[@]}"
   configure fuzz
@@ -133,7 +165,7 @@ cmd_fuzz() {
 command=${1:-help}
 [ $# -gt 0 ] && shift
 case "$command" in
-  quickstart|run|test|bench|fuzz)
+  quickstart|run|test|bench|fuzz|asan|tsan|tidy)
     "cmd_$command" "$@"
     ;;
   deps)

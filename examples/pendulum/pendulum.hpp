@@ -80,6 +80,21 @@ class Pendulum {
   std::span<const double> action_high() const { return high_; }
   double theta() const { return th_; }
   double theta_dot() const { return thdot_; }
+  /// Steps taken in the current episode.
+  int episode_steps() const { return steps_; }
+  /// Restores a state saved mid-episode (theta(), theta_dot(), episode_steps()): what a
+  /// resumed training run needs to continue the episode it was in. Returns the observation
+  /// of that state (the one step() or reset() returned there).
+  const Observation& restore(double th, double thdot, int episode_steps) {
+    FEC_CHECK(std::isfinite(th) && std::isfinite(thdot) && episode_steps >= 0 && episode_steps < max_episode_steps,
+              ValueError, "Pendulum::restore(): expected a finite state and 0 <= episode_steps < ",
+              max_episode_steps, ", got theta ", th, ", theta_dot ", thdot, ", episode_steps ", episode_steps);
+    th_ = th;
+    thdot_ = thdot;
+    steps_ = episode_steps;
+    obs_ = observe();
+    return obs_;
+  }
 
  private:
   Observation observe() const { return {std::cos(th_), std::sin(th_), thdot_}; }

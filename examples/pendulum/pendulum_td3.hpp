@@ -11,11 +11,23 @@
 // rl-baselines3-zoo's Pendulum-v1 changes (REFERENCES.md): gamma 0.98, lr 1e-3; smaller nets
 // (128-128 instead of 400-300) and 1,000 random start steps so that 20k steps run in minutes
 // on two cores.
+//
+// Checkpoints (PendulumTd3Config::checkpoint): every checkpoint_every steps and at the end,
+// one file (io::save_checkpoint, written atomically) holds the agent (networks, targets, both
+// AdamW states, update count), the replay buffer, the exploration, sampling and update
+// generators, the environment mid-episode, the episode counter and the curve so far. A run
+// whose checkpoint file exists resumes from it, and continuing reproduces the uninterrupted run
+// bitwise (tests/crash: killed with SIGKILL at random moments, mid-write included). Only the
+// curve's wall_s, a measurement of the process, starts again from 0 in a resumed process.
 #pragma once
 
 #include <chrono>
+#include <cmath>
 #include <cstdint>
+#include <filesystem>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "fec/nn/linear.hpp"
 #include "fec/ops/pointwise.hpp"
@@ -78,6 +90,8 @@ struct PendulumTd3Config {
   int eval_episodes = 10;
   index_t hidden = 128;
   index_t replay_capacity = 100000;
+  std::filesystem::path checkpoint{};  ///< when set: resume from it if it exists, write it as below
+  index_t checkpoint_every = 0;        ///< steps between checkpoints (0: only at the end)
   rl::TD3Options td3 = [] {
     rl::TD3Options o = rl::td3_defaults();
     o.gamma = 0.98;
@@ -116,9 +130,14 @@ inline std::vector<double> evaluate_pendulum(PendulumTD3& agent, std::uint64_t f
   return returns;
 }
 
-/// Trains TD3 from scratch; `on_eval` (if set) sees each curve point as it is made.
+/// Trains TD3 from scratch (or resumes from cfg.checkpoint); `on_eval` (if set) sees each new
+/// curve point as it is made (a resumed run does not repeat the points it loaded).
 template <class OnEval = std::nullptr_t>
 std::vector<PendulumEvalPoint> train_pendulum_td3(const PendulumTd3Config& cfg, OnEval on_eval = nullptr) {
+  constexpr const char* call = "train_pendulum_td3()";
+  FEC_CHECK(cfg.steps >= 1 && cfg.eval_every >= 1 && cfg.eval_episodes >= 1 && cfg.checkpoint_every >= 0,
+            ValueError, call, ": expected steps >= 1, eval_every >= 1, eval_episodes >= 1, checkpoint_every >= 0, got ",
+            cfg.steps, ", ", cfg.eval_every, ", ", cfg.eval_episodes, ", ", cfg.checkpoint_every);
   const auto t0 = std::chrono::steady_clock::now();
   Generator init_gen(cfg.seed), noise_gen(cfg.seed + 1), sample_gen(cfg.seed + 2), td3_gen(cfg.seed + 3);
   const double max_a = cfg.td3.max_action;
@@ -135,7 +154,50 @@ std::vector<PendulumEvalPoint> train_pendulum_td3(const PendulumTd3Config& cfg, 
   Pendulum::Observation o = env.reset(cfg.seed * 1000003ULL + episode);
   Tensor<float> obs_t = Tensor<float>::empty({1, 3});
   std::vector<PendulumEvalPoint> curve;
-  for (index_t t = 0; t < cfg.steps; ++t) {
+  index_t t = 0;  // environment steps done
+
+  const std::vector<std::pair<std::string, const Generator*>> gens{
+      {"noise", &noise_gen}, {"sample", &sample_gen}, {"td3", &td3_gen}};
+  auto save = [&](index_t steps_done) {
+    io::Checkpoint<float> c = agent.checkpoint();
+    c.generators = gens;
+    replay.add_to(c);
+    nlohmann::json points = nlohmann::json::array();
+    for (const PendulumEvalPoint& p : curve)
+      points.push_back({{"step", p.step}, {"mean", p.mean_return}, {"min", p.min_return}, {"max", p.max_return}});
+    c.metadata["pendulum_td3"] = {{"seed", cfg.seed},
+                                  {"env_steps", steps_done},
+                                  {"episode", episode},
+                                  {"env", {env.theta(), env.theta_dot(), env.episode_steps()}},
+                                  {"curve", points}};
+    io::save_checkpoint<float>(cfg.checkpoint, c);
+  };
+  if (!cfg.checkpoint.empty() && std::filesystem::exists(cfg.checkpoint)) {
+    io::CheckpointTargets<float> targets = agent.checkpoint_targets();
+    targets.generators = {{"noise", &noise_gen}, {"sample", &sample_gen}, {"td3", &td3_gen}};
+    replay.add_targets(targets);
+    const io::CheckpointInfo info = io::load_checkpoint<float>(cfg.checkpoint, targets);
+    try {
+      const nlohmann::json& m = info.metadata.at("pendulum_td3");
+      FEC_CHECK(m.at("seed").get<std::uint64_t>() == cfg.seed, ValueError, call, ": ", cfg.checkpoint.string(),
+                " was written by a run of seed ", m.at("seed").dump(), ", this run has seed ", cfg.seed);
+      t = m.at("env_steps").get<index_t>();
+      FEC_CHECK(t >= 1 && t <= cfg.steps, ValueError, call, ": ", cfg.checkpoint.string(), " holds ", t,
+                " steps, this run has ", cfg.steps);
+      episode = m.at("episode").get<std::uint64_t>();
+      const nlohmann::json& e = m.at("env");
+      o = env.restore(e.at(0).get<double>(), e.at(1).get<double>(), e.at(2).get<int>());
+      for (const nlohmann::json& p : m.at("curve"))
+        curve.push_back({.step = p.at("step").get<index_t>(), .mean_return = p.at("mean").get<double>(),
+                         .min_return = p.at("min").get<double>(), .max_return = p.at("max").get<double>()});
+    } catch (const nlohmann::json::exception& ex) {
+      throw ValueError(std::string(call) + ": " + cfg.checkpoint.string() +
+                       " has no valid 'pendulum_td3' metadata: " + ex.what());
+    }
+    agent.restored(info);
+    replay.restore(info);
+  }
+  for (; t < cfg.steps; ++t) {
     double a;
     if (t < cfg.td3.start_steps) {
       a = noise_gen.uniform(-max_a, max_a);
@@ -172,6 +234,10 @@ std::vector<PendulumEvalPoint> train_pendulum_td3(const PendulumTd3Config& cfg, 
       p.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       curve.push_back(p);
       if constexpr (!std::is_same_v<OnEval, std::nullptr_t>) on_eval(p);
+    }
+    if (!cfg.checkpoint.empty() && ((cfg.checkpoint_every > 0 && (t + 1) % cfg.checkpoint_every == 0) ||
+                                    t + 1 == cfg.steps)) {
+      save(t + 1);
     }
   }
   return curve;

@@ -98,19 +98,13 @@ class FutureConditioner : public nn::Module {
       : encoder_(std::move(encoder)), head_(encoder_.embedding_dim(), opt, gen) {}
 
   /// Per-frame embeddings: clip [S, C, H, W] -> [S, d_e]; clips [N, S, C, H, W] -> [N, S, d_e].
-  Var<T> embed(const Var<T>& clip) {
-    FEC_CHECK(clip.dim() == 4 || clip.dim() == 5, ShapeError,
-              "FutureConditioner::embed(): expected a clip [T, C, H, W] or clips [N, T, C, H, W], got ",
-              to_string(clip.shape()));
-    const index_t c_at = clip.dim() - 3;
-    FEC_CHECK(clip.size(c_at) == encoder_.in_channels(), ShapeError, "FutureConditioner::embed(): the encoder takes ",
-              encoder_.in_channels(), " channels, the clip ", to_string(clip.shape()), " has ", clip.size(c_at));
-    FEC_CHECK(clip.numel() > 0 && clip.size(c_at - 1) > 0, ValueError, "FutureConditioner::embed(): the clip ",
-              to_string(clip.shape()), " is empty");
-    if (clip.dim() == 4) return encoder_.forward(clip);
-    const index_t n = clip.size(0), s = clip.size(1);
-    const Var<T> frames = flatten(clip, 0, 1);  // [N S, C, H, W]
-    return reshape(encoder_.forward(frames), {n, s, encoder_.embedding_dim()});
+  Var<T> embed(const Var<T>& clip) { return embed_with(encoder_, clip); }
+  /// The same on a const conditioner, when the encoder has a const forward (ResNet18 in
+  /// evaluation mode, ConvEncoder): several threads may run it on one conditioner at once.
+  Var<T> embed(const Var<T>& clip) const
+    requires requires(const Encoder& e, const Var<T>& x) { e.forward(x); }
+  {
+    return embed_with(encoder_, clip);
   }
 
   /// g from a T-frame embedding sequence [..., T, d_e] (T = options().frames).
@@ -124,7 +118,17 @@ class FutureConditioner : public nn::Module {
 
   /// g straight from a clip: condition(embed(clip)).
   Var<T> forward(const Var<T>& clip) { return condition(embed(clip)); }
+  Var<T> forward(const Var<T>& clip) const
+    requires requires(const Encoder& e, const Var<T>& x) { e.forward(x); }
+  {
+    return condition(embed(clip));
+  }
   Var<T> operator()(const Var<T>& clip) { return forward(clip); }
+  Var<T> operator()(const Var<T>& clip) const
+    requires requires(const Encoder& e, const Var<T>& x) { e.forward(x); }
+  {
+    return forward(clip);
+  }
 
   /// Parameters "encoder.*", then the head's "proj.*" and "norm.*" (no extra prefix).
   void visit(nn::Visitor<T>& v) {
@@ -139,6 +143,22 @@ class FutureConditioner : public nn::Module {
   nn::Linear<T>& projection() { return head_.projection(); }
 
  private:
+  // The one body of both embed()s: E is Encoder or const Encoder.
+  template <class E>
+  static Var<T> embed_with(E& encoder, const Var<T>& clip) {
+    FEC_CHECK(clip.dim() == 4 || clip.dim() == 5, ShapeError,
+              "FutureConditioner::embed(): expected a clip [T, C, H, W] or clips [N, T, C, H, W], got ",
+              to_string(clip.shape()));
+    const index_t c_at = clip.dim() - 3;
+    FEC_CHECK(clip.size(c_at) == encoder.in_channels(), ShapeError, "FutureConditioner::embed(): the encoder takes ",
+              encoder.in_channels(), " channels, the clip ", to_string(clip.shape()), " has ", clip.size(c_at));
+    FEC_CHECK(clip.numel() > 0 && clip.size(c_at - 1) > 0, ValueError, "FutureConditioner::embed(): the clip ",
+              to_string(clip.shape()), " is empty");
+    if (clip.dim() == 4) return encoder.forward(clip);
+    const index_t n = clip.size(0), s = clip.size(1);
+    const Var<T> frames = flatten(clip, 0, 1);  // [N S, C, H, W]
+    return reshape(encoder.forward(frames), {n, s, encoder.embedding_dim()});
+  }
   Encoder encoder_;
   FutureHead<T> head_;
 };

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <string>
 #include <string_view>
@@ -52,14 +53,14 @@ class ProgressBar {
   void draw(long done, std::string_view status, bool last) {
     constexpr int width = 24;
     const double frac = double(done) / double(total_);
-    const int filled = static_cast<int>(frac * width + 0.5);
+    const int filled = static_cast<int>(std::lround(frac * width));
     std::string bar(static_cast<std::size_t>(filled), '#');
     bar.append(static_cast<std::size_t>(width - filled), '.');
     const double secs = seconds();
     const double rate = secs > 0 ? double(done) / secs : 0.0;
     const std::string text(status);
     std::fprintf(out_, "%s%s [%s] %3d%% %.0f/s %.1fs %s%s", tty_ ? "\r" : "", label_.c_str(), bar.c_str(),
-                 static_cast<int>(frac * 100 + 0.5), rate, secs, text.c_str(), last ? "\n" : "\033[K");
+                 static_cast<int>(std::lround(frac * 100)), rate, secs, text.c_str(), last ? "\n" : "\033[K");
     std::fflush(out_);
   }
 

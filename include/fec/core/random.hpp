@@ -138,7 +138,7 @@ class Generator {
 template <std::floating_point T = float>
 Tensor<T> rand_uniform(Shape shape, Generator& gen, double lo = 0.0, double hi = 1.0) {
   FEC_CHECK(lo <= hi, ValueError, "rand_uniform(): lo > hi (", lo, " > ", hi, ")");
-  Tensor<T> t = Tensor<T>::empty(std::move(shape));
+  Tensor<T> t = Tensor<T>::empty(shape);
   for (auto& v : t.span()) v = static_cast<T>(gen.uniform(lo, hi));
   return t;
 }
@@ -147,7 +147,7 @@ Tensor<T> rand_uniform(Shape shape, Generator& gen, double lo = 0.0, double hi =
 template <std::floating_point T = float>
 Tensor<T> randn(Shape shape, Generator& gen, double mean = 0.0, double stddev = 1.0) {
   FEC_CHECK(stddev >= 0, ValueError, "randn(): stddev must be >= 0, got ", stddev);
-  Tensor<T> t = Tensor<T>::empty(std::move(shape));
+  Tensor<T> t = Tensor<T>::empty(shape);
   for (auto& v : t.span()) v = static_cast<T>(gen.normal(mean, stddev));
   return t;
 }
@@ -155,7 +155,7 @@ Tensor<T> randn(Shape shape, Generator& gen, double mean = 0.0, double stddev = 
 /// Integers in [lo, hi] stored as floating values (class labels, indices).
 template <std::floating_point T = float>
 Tensor<T> randint(Shape shape, Generator& gen, std::int64_t lo, std::int64_t hi) {
-  Tensor<T> t = Tensor<T>::empty(std::move(shape));
+  Tensor<T> t = Tensor<T>::empty(shape);
   for (auto& v : t.span()) v = static_cast<T>(gen.integer(lo, hi));
   return t;
 }

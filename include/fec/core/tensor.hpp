@@ -74,17 +74,17 @@ class Tensor {
     check_valid_shape(shape, "Tensor::empty()");
     Tensor t;
     t.numel_ = checked_numel(shape, "Tensor::empty()");
-    t.shape_ = std::move(shape);
+    t.shape_ = shape;
     t.storage_ = std::allocate_shared<detail::Storage<T>>(detail::PoolAllocator<detail::Storage<T>>{}, t.numel_);
     return t;
   }
   static Tensor full(Shape shape, T value) {
-    Tensor t = empty(std::move(shape));
+    Tensor t = empty(shape);
     std::fill_n(t.data(), t.numel_, value);
     return t;
   }
-  static Tensor zeros(Shape shape) { return full(std::move(shape), T(0)); }
-  static Tensor ones(Shape shape) { return full(std::move(shape), T(1)); }
+  static Tensor zeros(Shape shape) { return full(shape, T(0)); }
+  static Tensor ones(Shape shape) { return full(shape, T(1)); }
   static Tensor scalar(T value) { return full({}, value); }
 
   /// Copies `values` (row-major) into a new tensor of `shape`; sizes must agree.
@@ -93,15 +93,15 @@ class Tensor {
     FEC_CHECK(fec::numel(shape) == static_cast<index_t>(values.size()), ShapeError,
               "Tensor::from(): shape ", to_string(shape), " holds ", fec::numel(shape),
               " elements, got ", values.size(), " values");
-    Tensor t = empty(std::move(shape));
+    Tensor t = empty(shape);
     std::copy(values.begin(), values.end(), t.data());
     return t;
   }
   static Tensor from(Shape shape, std::initializer_list<T> values) {
-    return from(std::move(shape), std::span<const T>(values.begin(), values.size()));
+    return from(shape, std::span<const T>(values.begin(), values.size()));
   }
   static Tensor from(Shape shape, const std::vector<T>& values) {
-    return from(std::move(shape), std::span<const T>(values));
+    return from(shape, std::span<const T>(values));
   }
   /// 0, 1, ..., n-1 as a rank-1 tensor.
   static Tensor arange(index_t n) {
@@ -159,7 +159,7 @@ class Tensor {
     FEC_CHECK(fec::numel(shape) == numel_, ShapeError, "Tensor::reshape(): cannot reshape ",
               to_string(shape_), " (", numel_, " elements) into ", to_string(shape));
     Tensor t = *this;
-    t.shape_ = std::move(shape);
+    t.shape_ = shape;
     return t;
   }
   Tensor flatten() const { return reshape({numel_}); }

@@ -54,7 +54,7 @@ class ConvEncoder : public nn::Module {
   }
 
   /// frames [N, C, H, W] in [0, 1] -> [N, embedding_dim]
-  Var<T> forward(const Var<T>& x) {
+  Var<T> forward(const Var<T>& x) const {
     FEC_CHECK(x.dim() == 4 && x.size(1) == options_.in_channels, ShapeError, "ConvEncoder::forward(): expected input (N,",
               options_.in_channels, ",H,W), got ", to_string(x.shape()));
     const index_t min_side = index_t{1} << options_.depth;
@@ -68,7 +68,7 @@ class ConvEncoder : public nn::Module {
     }
     return head_(flatten(adaptive_avg_pool2d(y, {options_.pool_size, options_.pool_size}), 1));
   }
-  Var<T> operator()(const Var<T>& x) { return forward(x); }
+  Var<T> operator()(const Var<T>& x) const { return forward(x); }
 
   void visit(nn::Visitor<T>& v) {
     for (std::size_t s = 0; s < convs_.size(); ++s) {

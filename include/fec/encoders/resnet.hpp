@@ -63,12 +63,10 @@ class BasicBlock : public nn::Module {
     }
   }
 
-  Var<T> forward(const Var<T>& x) {
-    Var<T> y = relu(bn1_(conv1_(x)));
-    y = bn2_(conv2_(y));
-    const Var<T> identity = has_downsample_ ? down_bn_(down_conv_(x)) : x;
-    return relu(y + identity);
-  }
+  /// Non-const in training mode (batch norm updates its running statistics); the const
+  /// forward is evaluation mode's and may run on several threads at once.
+  Var<T> forward(const Var<T>& x) { return run(*this, x); }
+  Var<T> forward(const Var<T>& x) const { return run(*this, x); }
 
   void visit(nn::Visitor<T>& v) {
     v.module("conv1", conv1_);
@@ -82,6 +80,14 @@ class BasicBlock : public nn::Module {
   }
 
  private:
+  // The one body of both forwards: Self is BasicBlock or const BasicBlock.
+  template <class Self>
+  static Var<T> run(Self& self, const Var<T>& x) {
+    Var<T> y = relu(self.bn1_(self.conv1_(x)));
+    y = self.bn2_(self.conv2_(y));
+    const Var<T> identity = self.has_downsample_ ? self.down_bn_(self.down_conv_(x)) : x;
+    return relu(y + identity);
+  }
   nn::Conv2d<T> conv1_;
   nn::BatchNorm2d<T> bn1_;
   nn::Conv2d<T> conv2_;
@@ -136,22 +142,12 @@ class ResNet18 : public nn::Module {
   }
 
   /// frames [N, C, H, W] (H, W >= 32) -> embeddings [N, 8 * width] (or logits [N, num_classes] with fc).
-  Var<T> forward(const Var<T>& x) {
-    FEC_CHECK(x.dim() == 4, ShapeError, "ResNet18::forward(): expected rank-4 input (N,C,H,W), got ", to_string(x.shape()));
-    FEC_CHECK(x.size(1) == options_.in_channels, ShapeError, "ResNet18::forward(): expected ", options_.in_channels,
-              " channels, got input ", to_string(x.shape()));
-    FEC_CHECK(x.size(2) >= 32 && x.size(3) >= 32, ShapeError, "ResNet18::forward(): frames must be at least 32x32, got ",
-              to_string(x.shape()));
-    Var<T> y = options_.normalize_input ? x * input_scale_ + input_shift_ : x;
-    y = relu(bn1_(conv1_(y)));
-    y = max_pool2d(y, {.kernel = 3, .stride = 2, .padding = 1});
-    for (auto& stage : blocks_)
-      for (auto& block : stage) y = block.forward(y);
-    y = flatten(adaptive_avg_pool2d(y, {1, 1}), 1);
-    if (options_.fc) y = fc_(y);
-    return y;
-  }
+  /// Non-const in training mode (batch norm updates its running statistics); the const
+  /// forward is evaluation mode's and may run on several threads at once.
+  Var<T> forward(const Var<T>& x) { return run(*this, x); }
+  Var<T> forward(const Var<T>& x) const { return run(*this, x); }
   Var<T> operator()(const Var<T>& x) { return forward(x); }
+  Var<T> operator()(const Var<T>& x) const { return forward(x); }
 
   void visit(nn::Visitor<T>& v) {
     v.module("conv1", conv1_);
@@ -193,6 +189,24 @@ class ResNet18 : public nn::Module {
   const Options& options() const { return options_; }
 
  private:
+  // The one body of both forwards: Self is ResNet18 or const ResNet18.
+  template <class Self>
+  static Var<T> run(Self& self, const Var<T>& x) {
+    const Options& o = self.options_;
+    FEC_CHECK(x.dim() == 4, ShapeError, "ResNet18::forward(): expected rank-4 input (N,C,H,W), got ", to_string(x.shape()));
+    FEC_CHECK(x.size(1) == o.in_channels, ShapeError, "ResNet18::forward(): expected ", o.in_channels,
+              " channels, got input ", to_string(x.shape()));
+    FEC_CHECK(x.size(2) >= 32 && x.size(3) >= 32, ShapeError, "ResNet18::forward(): frames must be at least 32x32, got ",
+              to_string(x.shape()));
+    Var<T> y = o.normalize_input ? x * self.input_scale_ + self.input_shift_ : x;
+    y = relu(self.bn1_(self.conv1_(y)));
+    y = max_pool2d(y, {.kernel = 3, .stride = 2, .padding = 1});
+    for (auto& stage : self.blocks_)
+      for (auto& block : stage) y = block.forward(y);
+    y = flatten(adaptive_avg_pool2d(y, {1, 1}), 1);
+    if (o.fc) y = self.fc_(y);
+    return y;
+  }
   Options options_;
   nn::Conv2d<T> conv1_;
   nn::BatchNorm2d<T> bn1_;

@@ -45,7 +45,7 @@ struct ConditionResult {
   std::string detail;
 };
 
-struct Condition {
+struct Condition {  // NOLINT(bugprone-exception-escape): clang-tidy 14 flags its implicit members
   std::string state;           ///< "joints.<name>", "lights.<name>", "blocks.<name|*>.in_drawer"
   ConditionOp op = ConditionOp::eq;
   nlohmann::json value;        ///< a number, or a boolean for lights and in_drawer

@@ -65,7 +65,7 @@ struct HttpReasonerOptions {
   int max_retries = 2;           ///< extra attempts after the first, on retryable failures
   long backoff_ms = 250;         ///< wait before retry i: backoff_ms * backoff_factor^i
   double backoff_factor = 2.0;
-  std::size_t max_response_bytes = 256 * 1024;
+  std::size_t max_response_bytes = std::size_t{256} * 1024;
   bool strict_schema = false;    ///< OpenAI "strict" structured outputs
   RuleReasonerOptions fallback;  ///< the rule reasoner used when the model's answer is refused
 };
@@ -292,7 +292,7 @@ class HttpReasoner : public Reasoner {
         int added = 0;
         for (const auto& item : (*ex.content)["tasks"].items()) {
           // Not a structured binding: clang 14 refuses to capture one in the lambda below.
-          const std::string name = item.key();
+          const std::string& name = item.key();
           const nlohmann::json& entry = item.value();
           auto it = std::find_if(merged.tasks.begin(), merged.tasks.end(), [&](const Task& t) { return t.name == name; });
           FEC_CHECK(it != merged.tasks.end(), ValueError, "HttpReasoner::enrich(): the answer names unknown task '",
@@ -375,7 +375,7 @@ class HttpReasoner : public Reasoner {
                 fr->get<std::string>(), ")");
     FEC_CHECK(msg.contains("content") && msg["content"].is_string(), ParseError, call,
               ": the message content is not a string");
-    const nlohmann::json answer = detail::parse_bounded(call, msg["content"].get<std::string>(), "the answer");
+    nlohmann::json answer = detail::parse_bounded(call, msg["content"].get<std::string>(), "the answer");
     detail::validate_schema("HttpReasoner answer", schema, answer, "");
     return answer;
   }

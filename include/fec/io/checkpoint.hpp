@@ -179,7 +179,7 @@ struct CheckpointTargets {
 };
 
 /// What a checkpoint says about itself (from its metadata and its step entry).
-struct CheckpointInfo {
+struct CheckpointInfo {  // NOLINT(bugprone-exception-escape): clang-tidy 14 flags its implicit members
   std::int64_t step = 0;
   nlohmann::json metadata;
   int format_version = 0;
@@ -253,7 +253,7 @@ bool pointer_set(P const& p) {
 
 /// The parsed and checked content of a checkpoint file (read fully; nothing applied).
 template <std::floating_point T>
-struct CheckpointContent {
+struct CheckpointContent {  // NOLINT(bugprone-exception-escape): clang-tidy 14 flags its implicit members
   CheckpointInfo info;
   std::map<std::string, nn::StateDict<T>> modules;
   std::map<std::string, optim::OptimizerState<T>> optimizers;
@@ -440,7 +440,7 @@ CheckpointContent<T> read_checkpoint(const std::filesystem::path& path, std::str
     }
     problems.push_back(e.name + ": unexpected entry");
   }
-  if (!has_step) problems.push_back("step: missing");
+  if (!has_step) problems.emplace_back("step: missing");
   if (with_tensors) {
     for (const auto& name : c.info.generators)
       for (std::size_t f = 0; f < 3; ++f)
@@ -635,6 +635,7 @@ CheckpointInfo load_checkpoint(const std::filesystem::path& path, const Checkpoi
   auto untyped = [](const auto&) { return std::string(); };
   auto keys = [](const std::map<std::string, std::string>& m) {
     std::vector<std::string> out;
+    out.reserve(m.size());
     for (const auto& [k, v] : m) out.push_back(k);
     return out;
   };

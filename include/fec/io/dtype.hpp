@@ -254,6 +254,7 @@ bool double_fits(double v) {
   if (!std::isfinite(v) || v != std::trunc(v)) return false;
   // [min, max + 1) with both bounds exact powers of two (or zero) in double.
   const double lo = static_cast<double>(std::numeric_limits<D>::min());
+  // NOLINTNEXTLINE(bugprone-integer-division): max / 2 + 1 is 2^(bits-1) exactly, by design
   const double hi = 2.0 * static_cast<double>(std::numeric_limits<D>::max() / 2 + 1);
   return v >= lo && v < hi;
 }

@@ -481,14 +481,14 @@ class SafetensorsWriter {
   /// or non-UTF-8 name or a negative size; ShapeError if the byte count does not match.
   void add(std::string name, Dtype dtype, Shape shape,
            std::span<const std::byte> bytes) {
-    Pending& p = insert(std::move(name), dtype, std::move(shape), bytes.size(), "add");
+    Pending& p = insert(std::move(name), dtype, shape, bytes.size(), "add");
     p.owned.assign(bytes.begin(), bytes.end());
   }
   /// Like add() but borrows `bytes`: they must stay alive and unchanged until the last
   /// write()/to_bytes() call. Nothing is copied until the file is written.
   void add_view(std::string name, Dtype dtype, Shape shape,
                 std::span<const std::byte> bytes) {
-    Pending& p = insert(std::move(name), dtype, std::move(shape), bytes.size(), "add_view");
+    Pending& p = insert(std::move(name), dtype, shape, bytes.size(), "add_view");
     p.view = bytes;
     p.borrowed = true;
   }
@@ -508,7 +508,7 @@ class SafetensorsWriter {
     convert_elements(dtype_of<T>, reinterpret_cast<const std::byte*>(v.data()), dtype,
                      converted.data(), v.size(),
                      detail::concat_message("SafetensorsWriter::add(): ", detail::quote_name(name)));
-    add(std::move(name), dtype, std::move(shape), converted);
+    add(std::move(name), dtype, shape, converted);
   }
   /// Borrows typed values, stored as T's own dtype (see add_view for the lifetime rule).
   template <std::ranges::contiguous_range R>
@@ -516,7 +516,7 @@ class SafetensorsWriter {
   void add_view(std::string name, Shape shape, const R& values) {
     using T = std::ranges::range_value_t<R>;
     check_count(name, shape, std::ranges::size(values), "add_view");
-    add_view(std::move(name), dtype_of<T>, std::move(shape),
+    add_view(std::move(name), dtype_of<T>, shape,
              std::as_bytes(std::span<const T>(std::ranges::data(values), std::ranges::size(values))));
   }
 
@@ -648,7 +648,7 @@ class SafetensorsWriter {
     Pending p;
     p.name = name;
     p.dtype = dtype;
-    p.shape = std::move(shape);
+    p.shape = shape;
     return pending_.emplace(std::move(name), std::move(p)).first->second;
   }
 

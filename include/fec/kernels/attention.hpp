@@ -71,7 +71,7 @@ struct AttentionMaskView {
 
 /// Bytes one row block of scores may take: rows_per_attention_block() keeps [rows, S] near
 /// this so that the block stays in cache between its GEMMs and its softmax.
-inline constexpr std::size_t kAttentionBlockBytes = 256 * 1024;
+inline constexpr std::size_t kAttentionBlockBytes = std::size_t{256} * 1024;
 /// Fewest query rows per block (thinner GEMMs lose more than the cache saves).
 inline constexpr index_t kMinAttentionBlockRows = 32;
 

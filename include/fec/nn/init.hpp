@@ -103,7 +103,7 @@ void orthogonal_(Tensor<T>& t, Generator& gen, double g = 1.0) {
     for (index_t j = 0; j < c; ++j) a(i, j) = gen.normal();
   Eigen::HouseholderQR<Eigen::MatrixXd> qr(a);
   Eigen::MatrixXd q = qr.householderQ() * Eigen::MatrixXd::Identity(r, c);
-  const Eigen::MatrixXd rr = qr.matrixQR();
+  const Eigen::MatrixXd& rr = qr.matrixQR();
   for (index_t j = 0; j < c; ++j)
     if (rr(j, j) < 0) q.col(j) = -q.col(j);
   for (index_t i = 0; i < rows; ++i)

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <optional>
+#include <utility>
 #include <vector>
 
 #include "fec/nn/module.hpp"
@@ -56,28 +57,32 @@ class BatchNormNd : public Module {
     }
   }
 
+  /// Training mode with running statistics updates them; otherwise this is the const forward.
   Var<T> forward(const Var<T>& x) {
-    if constexpr (SpatialDims == 1)
-      FEC_CHECK(x.dim() == 2 || x.dim() == 3, ShapeError,
-                "BatchNorm1d::forward(): expected rank-2 (N,C) or rank-3 (N,C,L) input, got ", to_string(x.shape()));
-    else
-      FEC_CHECK(x.dim() == SpatialDims + 2, ShapeError, name(), "::forward(): expected rank-", SpatialDims + 2,
-                " input ", SpatialDims == 2 ? "(N,C,H,W)" : "(N,C,D,H,W)", ", got ", to_string(x.shape()));
-    FEC_CHECK(x.shape()[1] == options_.num_features, ShapeError, name(), "::forward(): expected ",
-              options_.num_features, " channels (dim 1), got input ", to_string(x.shape()));
-    const bool track = options_.track_running_stats;
-    const bool use_batch_stats = is_training() || !track;
-    const bool update = is_training() && track;
-    const double nbt = track ? double(num_batches_tracked_.value()[0]) : 0.0;
-    const double factor = update ? options_.momentum.value_or(1.0 / (nbt + 1)) : 0.0;
-    Tensor<T>* rm = track && (update || !use_batch_stats) ? &running_mean_.mutable_value() : nullptr;
-    Tensor<T>* rv = rm ? &running_var_.mutable_value() : nullptr;
-    Var<T> y = batch_norm(x, rm, rv, weight_.defined() ? &weight_.var() : nullptr,
-                          bias_.defined() ? &bias_.var() : nullptr, use_batch_stats, factor, options_.eps);
-    if (update) num_batches_tracked_.mutable_value()[0] += T(1);
+    if (!(is_training() && options_.track_running_stats)) return std::as_const(*this).forward(x);
+    check_input(x);
+    const double factor = options_.momentum.value_or(1.0 / (double(num_batches_tracked_.value()[0]) + 1));
+    Var<T> y = batch_norm(x, &running_mean_.mutable_value(), &running_var_.mutable_value(), weight_ptr(), bias_ptr(),
+                          true, factor, options_.eps);
+    num_batches_tracked_.mutable_value()[0] += T(1);
     return y;
   }
+  /// Evaluation mode (the running statistics, only read) or no running statistics (batch
+  /// statistics): reads the module and writes nothing, so several threads may run it on one
+  /// module at once. Training mode with running statistics needs the non-const forward.
+  Var<T> forward(const Var<T>& x) const {
+    FEC_CHECK(!(is_training() && options_.track_running_stats), ValueError, name(),
+              "::forward(): in training mode the forward updates the running statistics, which a const module "
+              "cannot; call it on a non-const module, or eval() first");
+    check_input(x);
+    const bool track = options_.track_running_stats;
+    // batch_norm(training = false) only reads the running statistics: no write, no version bump.
+    Tensor<T>* rm = track ? const_cast<Tensor<T>*>(&running_mean_.value()) : nullptr;
+    Tensor<T>* rv = track ? const_cast<Tensor<T>*>(&running_var_.value()) : nullptr;
+    return batch_norm(x, rm, rv, weight_ptr(), bias_ptr(), !track, 0.0, options_.eps);
+  }
   Var<T> operator()(const Var<T>& x) { return forward(x); }
+  Var<T> operator()(const Var<T>& x) const { return forward(x); }
 
   void visit(Visitor<T>& v) {
     v.parameter("weight", weight_);
@@ -100,6 +105,19 @@ class BatchNormNd : public Module {
   const Buffer<T>& num_batches_tracked() const { return num_batches_tracked_; }
 
  private:
+  void check_input(const Var<T>& x) const {
+    if constexpr (SpatialDims == 1)
+      FEC_CHECK(x.dim() == 2 || x.dim() == 3, ShapeError,
+                "BatchNorm1d::forward(): expected rank-2 (N,C) or rank-3 (N,C,L) input, got ", to_string(x.shape()));
+    else
+      FEC_CHECK(x.dim() == SpatialDims + 2, ShapeError, name(), "::forward(): expected rank-", SpatialDims + 2,
+                " input ", SpatialDims == 2 ? "(N,C,H,W)" : "(N,C,D,H,W)", ", got ", to_string(x.shape()));
+    FEC_CHECK(x.shape()[1] == options_.num_features, ShapeError, name(), "::forward(): expected ",
+              options_.num_features, " channels (dim 1), got input ", to_string(x.shape()));
+  }
+  const Var<T>* weight_ptr() const { return weight_.defined() ? &weight_.var() : nullptr; }
+  const Var<T>* bias_ptr() const { return bias_.defined() ? &bias_.var() : nullptr; }
+
   static constexpr const char* name() {
     return SpatialDims == 1 ? "BatchNorm1d" : SpatialDims == 2 ? "BatchNorm2d" : "BatchNorm3d";
   }

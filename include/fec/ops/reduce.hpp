@@ -54,8 +54,8 @@ Tensor<T> sum_keepdim(const Tensor<T>& x, const std::vector<index_t>& dims) {
 
 /// Sum over `dims` (all when empty).
 template <std::floating_point T>
-Var<T> sum(const Var<T>& x, std::vector<index_t> dims = {}, bool keepdim = false) {
-  const auto d = ops::detail::reduction_dims(x.shape(), std::move(dims), "sum()");
+Var<T> sum(const Var<T>& x, const std::vector<index_t>& dims = {}, bool keepdim = false) {
+  const auto d = ops::detail::reduction_dims(x.shape(), dims, "sum()");
   Tensor<T> r = ops::detail::sum_keepdim(x.value(), d).reshape(ops::detail::reduce_shape(x.shape(), d, keepdim));
   return autograd::record(std::move(r), "sum", {&x}, [d](autograd::Node<T>& n) {
     const Shape& in = n.input_shape(0);
@@ -65,8 +65,8 @@ Var<T> sum(const Var<T>& x, std::vector<index_t> dims = {}, bool keepdim = false
 
 /// Mean over `dims` (all when empty).
 template <std::floating_point T>
-Var<T> mean(const Var<T>& x, std::vector<index_t> dims = {}, bool keepdim = false) {
-  const auto d = ops::detail::reduction_dims(x.shape(), std::move(dims), "mean()");
+Var<T> mean(const Var<T>& x, const std::vector<index_t>& dims = {}, bool keepdim = false) {
+  const auto d = ops::detail::reduction_dims(x.shape(), dims, "mean()");
   index_t count = 1;
   for (index_t k : d) count *= x.shape()[k];
   const T scale = count > 0 ? T(1) / T(count) : std::numeric_limits<T>::quiet_NaN();
@@ -82,8 +82,8 @@ Var<T> mean(const Var<T>& x, std::vector<index_t> dims = {}, bool keepdim = fals
 
 /// Variance over `dims` with `correction` (1 = unbiased, torch.var's default; 0 = population).
 template <std::floating_point T>
-Var<T> var(const Var<T>& x, std::vector<index_t> dims = {}, index_t correction = 1, bool keepdim = false) {
-  const auto d = ops::detail::reduction_dims(x.shape(), std::move(dims), "var()");
+Var<T> var(const Var<T>& x, const std::vector<index_t>& dims = {}, index_t correction = 1, bool keepdim = false) {
+  const auto d = ops::detail::reduction_dims(x.shape(), dims, "var()");
   index_t count = 1;
   for (index_t k : d) count *= x.shape()[k];
   const T denom = T(std::max<index_t>(count - correction, 0));

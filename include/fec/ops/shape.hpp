@@ -18,7 +18,7 @@ namespace fec {
 /// A view with a new shape (one size may be -1); the gradient is reshaped back.
 template <std::floating_point T>
 Var<T> reshape(const Var<T>& x, Shape shape) {
-  return autograd::record(x.value().reshape(std::move(shape)), "reshape", {&x}, [](autograd::Node<T>& n) {
+  return autograd::record(x.value().reshape(shape), "reshape", {&x}, [](autograd::Node<T>& n) {
     ops::detail::send(n, 0, n.grad.reshape(n.input_shape(0)));
   });
 }
@@ -34,7 +34,7 @@ Var<T> flatten(const Var<T>& x, index_t start = 0, index_t end = -1) {
   for (index_t d = s; d <= e; ++d) m *= x.shape()[d];
   shape.push_back(m);
   shape.insert(shape.end(), x.shape().begin() + e + 1, x.shape().end());
-  return reshape(x, std::move(shape));
+  return reshape(x, shape);
 }
 
 /// Inserts a size-1 dimension at `dim` (in [-rank-1, rank]).
@@ -43,7 +43,7 @@ Var<T> unsqueeze(const Var<T>& x, index_t dim) {
   const index_t d = normalize_dim(dim, x.dim() + 1, "unsqueeze()");
   Shape shape = x.shape();
   shape.insert(shape.begin() + d, 1);
-  return reshape(x, std::move(shape));
+  return reshape(x, shape);
 }
 
 /// Removes dimension `dim`, which must have size 1.
@@ -54,7 +54,7 @@ Var<T> squeeze(const Var<T>& x, index_t dim) {
             " has size ", x.shape()[d], ", not 1");
   Shape shape = x.shape();
   shape.erase(shape.begin() + d);
-  return reshape(x, std::move(shape));
+  return reshape(x, shape);
 }
 
 /// Reorders dimensions: out.shape[d] = x.shape[perm[d]].

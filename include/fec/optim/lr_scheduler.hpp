@@ -149,6 +149,7 @@ class StepLR : public LrScheduler {
     attach(opt);
   }
   double lr_at(double base_lr, index_t t) const override {
+    // NOLINTNEXTLINE(bugprone-integer-division): floor(t / step_size) is the schedule (torch StepLR)
     return base_lr * std::pow(options_.gamma, static_cast<double>(t / options_.step_size));
   }
   const char* name() const override { return "StepLR"; }

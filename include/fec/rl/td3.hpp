@@ -340,15 +340,15 @@ class TD3 {
 
   /// Saves the whole agent (and the given generators) to one checkpoint file.
   void save(const std::filesystem::path& path,
-            std::vector<std::pair<std::string, const Generator*>> generators = {}) const {
+            const std::vector<std::pair<std::string, const Generator*>>& generators = {}) const {
     io::Checkpoint<T> c = checkpoint();
-    c.generators = std::move(generators);
+    c.generators = generators;
     io::save_checkpoint<T>(path, c);
   }
   /// Loads what save() wrote (all or nothing).
-  void load(const std::filesystem::path& path, std::vector<std::pair<std::string, Generator*>> generators = {}) {
+  void load(const std::filesystem::path& path, const std::vector<std::pair<std::string, Generator*>>& generators = {}) {
     io::CheckpointTargets<T> t = checkpoint_targets();
-    t.generators = std::move(generators);
+    t.generators = generators;
     restored(io::load_checkpoint<T>(path, t));
   }
 
