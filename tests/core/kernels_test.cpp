@@ -49,7 +49,8 @@ TEST(Kernels, ZipAndBroadcastToAgainstIndexLoops) {
   fec::Generator g(1);
   const std::vector<std::pair<Shape, Shape>> cases{
       {{4, 1, 3}, {2, 1}}, {{2, 3}, {3}}, {{5, 1, 4}, {1, 3, 1}}, {{}, {2, 2}}, {{3, 1, 1, 2}, {1, 4, 5, 1}}};
-  for (const auto& [sa, sb] : cases) {
+  for (const auto& shapes : cases) {  // no structured binding: clang 14 cannot capture one in a lambda
+    const Shape &sa = shapes.first, &sb = shapes.second;
     SCOPED_TRACE(fec::to_string(sa) + " and " + fec::to_string(sb));
     const Tensor<double> a = fec::randn<double>(sa, g), b = fec::randn<double>(sb, g);
     const Shape out = fec::broadcast_shapes(sa, sb, "t()");
@@ -70,7 +71,8 @@ TEST(Kernels, SumToUndoesBroadcastTo) {
   fec::Generator g(2);
   const std::vector<std::pair<Shape, Shape>> cases{
       {{3}, {2, 3}}, {{2, 1}, {4, 2, 3}}, {{}, {3, 4}}, {{1, 4, 1}, {2, 4, 5}}, {{2, 3}, {2, 3}}};
-  for (const auto& [small, big] : cases) {
+  for (const auto& shapes : cases) {  // no structured binding: clang 14 cannot capture one in a lambda
+    const Shape &small = shapes.first, &big = shapes.second;
     SCOPED_TRACE(fec::to_string(small) + " -> " + fec::to_string(big));
     const Tensor<double> x = fec::randint<double>(small, g, -5, 5);
     const Tensor<double> s = k::sum_to(k::broadcast_to(x, big), small);
