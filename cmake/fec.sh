@@ -131,20 +131,25 @@ cmd_bench() {
   done
 }
 
-cmd_asan() {
+# sanitized <preset> [-- ARGS]: configures and builds the preset, then runs its test preset
+# (ARGS go to ctest); the caller has installed what the preset needs.
+sanitized() {
+  local preset=$1
+  shift
   if [ "${1:-}" = "--" ]; then shift; fi
+  configure "$preset"
+  cmake --build --preset "$preset" -j "$jobs"
+  ctest --preset "$preset" -j "$jobs" "$@"
+}
+
+cmd_asan() {
   install_missing "${packages[@]}" "${test_packages[@]}"
-  configure asan
-  cmake --build --preset asan -j "$jobs"
-  ctest --preset asan -j "$jobs" "$@"
+  sanitized asan "$@"
 }
 
 cmd_tsan() {
-  if [ "${1:-}" = "--" ]; then shift; fi
   install_missing "${packages[@]}" "${tsan_packages[@]}"
-  configure tsan
-  cmake --build --preset tsan -j "$jobs"
-  ctest --preset tsan -j "$jobs" "$@"
+  sanitized tsan "$@"
 }
 
 cmd_tidy() {

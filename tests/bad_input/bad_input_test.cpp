@@ -20,6 +20,7 @@
 #include "fec/optim/clip_grad.hpp"
 #include "fec/optim/lr_scheduler.hpp"
 #include "fec/rl/replay_buffer.hpp"
+#include "grounding/grounding_fixtures.hpp"
 #include "kitchen/env.hpp"
 #include "pendulum.hpp"
 #include "support/expect_error.hpp"
@@ -138,16 +139,7 @@ TEST(BadInput, GroundingRefusesUnknownTasksUnreadableFilesAndCommandsItCannotGro
   EXPECT_TRUE(throws_with<IoError>([] { load_ontology("/nonexistent/ontology.json", "calvin"); },
                                    {"cannot open", "/nonexistent/ontology.json"}));
   EXPECT_TRUE(throws_with<ParseError>([] { TaskSpec::parse("{\"scene\": calvin}"); }, {"is not valid JSON"}));
-  const Ontology o = load_ontology(FEC_KITCHEN_ONTOLOGY, "calvin");
-  SceneState state;
-  state.scene = "calvin";
-  state.joints = {{"drawer", 0.0}, {"slider", 0.0}, {"button", 0.0}, {"switch", 0.0}};
-  state.lights = {{"led", false}, {"lightbulb", false}};
-  state.blocks["red"] = {{0.05, 0.12, 0.025}, false};
-  state.blocks["blue"] = {{0.15, 0.20, 0.025}, false};
-  state.blocks["pink"] = {{0.30, 0.10, 0.025}, false};
-  state.extra["end_effector"] = {{"position", {0.0, -0.2, 0.3}}, {"gripper", "open"}};
-  const Ontology oi = o.initialise(state);
+  const Ontology oi = fec::test::kitchen("calvin").initialise(fec::test::default_state("calvin"));
   TaskSpec spec = canonical_spec(oi, *oi.find_task("open_drawer"));
   spec.task = "fly_away";
   EXPECT_TRUE(throws_with<ValueError>([&] { check_spec(spec, oi); },
