@@ -1,8 +1,8 @@
 // tests/crash/kill_resume_test.cpp: crash safety of long runs (issue 16). A training run
 // (fec_crash_worker: TD3 on Pendulum with its replay buffer, and the diffusion trainer) is
-// killed with SIGKILL again and again, at moments drawn from a seeded generator, half of them
-// while a checkpoint is being written (the kill follows the appearance of the checkpoint's
-// temporary file). After every kill the latest checkpoint must load into fresh objects, with
+// killed with SIGKILL again and again: each start is allowed one committed checkpoint, then
+// killed at a moment drawn from a seeded generator, or, every second start, while its next
+// checkpoint is being written (as soon as that write's temporary file appears). After every kill the latest checkpoint must load into fresh objects, with
 // a step that never goes back; the run then resumes. Finished, its final checkpoint must be
 // byte for byte the uninterrupted run's: networks, optimizer moments, EMA, replay buffer,
 // generators and environment all resumed exactly.
@@ -10,6 +10,7 @@
 
 #include <signal.h>
 #include <spawn.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -64,10 +65,19 @@ bool exited(pid_t pid, int& code) {
   return true;
 }
 
-bool has_temporary(const fs::path& dir) {
+// A checkpoint temporary of the writer `pid` (0: of any writer) in `dir`.
+bool has_temporary(const fs::path& dir, pid_t pid = 0) {
+  const std::string mark = std::string(fec::io::detail::temporary_infix) + (pid ? std::to_string(pid) + "-" : "");
   for (const auto& e : fs::directory_iterator(dir))
-    if (e.path().filename().string().find(fec::io::detail::temporary_infix) != std::string::npos) return true;
+    if (e.path().filename().string().find(mark) != std::string::npos) return true;
   return false;
+}
+
+// The inode of the checkpoint (0 when there is none): each committed write renames a new file
+// over it, so a new inode is a checkpoint written since.
+ino_t inode_of(const fs::path& p) {
+  struct stat st {};
+  return ::stat(p.c_str(), &st) == 0 ? st.st_ino : 0;
 }
 
 std::string bytes_of(const fs::path& p) {
@@ -92,12 +102,17 @@ KillStats kill_and_resume(const std::string& mode, const fs::path& dir, std::int
     if (pid < 0) return stats;
     int code = 0;
     bool done = false;
-    if (k % 2 == 1) {  // during a checkpoint write: as soon as its temporary file appears
-      const auto deadline = std::chrono::steady_clock::now() + 20s;
-      while (!has_temporary(dir) && !(done = exited(pid, code)) && std::chrono::steady_clock::now() < deadline) {
+    // Every kill waits for one checkpoint of this worker to be committed first, so that each
+    // start makes progress whatever the machine's speed (an ASan build is several times slower).
+    const ino_t before = inode_of(ckpt);
+    const auto deadline = std::chrono::steady_clock::now() + 60s;
+    while (inode_of(ckpt) == before && !(done = exited(pid, code)) && std::chrono::steady_clock::now() < deadline) {
+    }
+    if (!done && k % 2 == 1) {  // during the next checkpoint write: as soon as its temporary appears
+      while (!has_temporary(dir, pid) && !(done = exited(pid, code)) && std::chrono::steady_clock::now() < deadline) {
       }
-    } else {  // anywhere: after a random 2 to 40 ms (startup and loading included)
-      std::this_thread::sleep_for(std::chrono::microseconds(gen.integer(2000, 40000)));
+    } else if (!done) {  // anywhere: a random 0 to 15 ms later
+      std::this_thread::sleep_for(std::chrono::microseconds(gen.integer(0, 15000)));
       done = exited(pid, code);
     }
     if (done) {  // finished (or failed) before the kill
@@ -107,8 +122,7 @@ KillStats kill_and_resume(const std::string& mode, const fs::path& dir, std::int
     ::kill(pid, SIGKILL);
     EXPECT_EQ(wait_for(pid), -SIGKILL);
     ++stats.kills;
-    if (has_temporary(dir)) ++stats.mid_write;
-    if (!fs::exists(ckpt)) continue;  // killed before its first checkpoint
+    if (has_temporary(dir, pid)) ++stats.mid_write;
     std::int64_t step = -1;
     try {
       step = fec::testing::crash::load_step(mode, ckpt, dir / "probe");
@@ -116,7 +130,7 @@ KillStats kill_and_resume(const std::string& mode, const fs::path& dir, std::int
     } catch (const std::exception& e) {
       ADD_FAILURE() << mode << ": after kill " << k << " the checkpoint does not load: " << e.what();
     }
-    EXPECT_GE(step, last_step) << mode << ": the checkpoint went back after kill " << k;
+    EXPECT_GT(step, last_step) << mode << ": no checkpoint step beyond the last after kill " << k;
     last_step = step;
   }
   const pid_t pid = spawn_worker(mode, dir, steps);  // the rest, uninterrupted
@@ -132,7 +146,7 @@ void check_kills(const std::string& mode, std::int64_t steps) {
               s.mid_write, s.resumed_loads);
   EXPECT_GE(s.kills, 20) << mode << ": the run finished before 20 kills";
   EXPECT_GE(s.mid_write, 3) << mode << ": too few kills landed during a checkpoint write";
-  EXPECT_GE(s.resumed_loads, 15);
+  EXPECT_EQ(s.resumed_loads, s.kills) << mode << ": every kill follows a committed checkpoint";
   const std::string a = bytes_of(fec::testing::crash::checkpoint_in(ref)),
                     b = bytes_of(fec::testing::crash::checkpoint_in(killed));
   EXPECT_FALSE(a.empty());
@@ -144,10 +158,11 @@ void check_kills(const std::string& mode, std::int64_t steps) {
   fs::remove_all(killed);
 }
 
-// The runs are long enough (about 1.6 s each uninterrupted here, at 0.2 and 8 ms a step) that
-// the 24 kills, which let a worker run 40 ms at most, cannot reach the end on a faster machine.
+// The runs are long enough (1.6 and 2.4 s uninterrupted here, at 0.2 and 8 ms a step) that
+// 24 starts, each of at most two checkpoint intervals and 15 ms, do not reach the end even on
+// a machine twice as fast.
 TEST(KillResume, Td3WithItsReplayBufferSurvivesSigkillsBitwise) { check_kills("td3", 8000); }
 
-TEST(KillResume, DiffusionTrainerSurvivesSigkillsBitwise) { check_kills("diffusion", 200); }
+TEST(KillResume, DiffusionTrainerSurvivesSigkillsBitwise) { check_kills("diffusion", 300); }
 
 }  // namespace FEC_TEST_UNIT
