@@ -92,6 +92,8 @@ template <class Encoder, std::floating_point T = float>
   requires encoders::FrameEncoder<Encoder, T>
 class FutureConditioner : public nn::Module {
  public:
+  /// Whether the encoder has a const forward (the const embed/forward/operator() below need one).
+  static constexpr bool kConstEncoder = requires(const Encoder& e, const Var<T>& x) { e.forward(x); };
   using Options = FutureConditionerOptions;
 
   FutureConditioner(Encoder encoder, const Options& opt, Generator& gen)
@@ -102,7 +104,7 @@ class FutureConditioner : public nn::Module {
   /// The same on a const conditioner, when the encoder has a const forward (ResNet18 in
   /// evaluation mode, ConvEncoder): several threads may run it on one conditioner at once.
   Var<T> embed(const Var<T>& clip) const
-    requires requires(const Encoder& e, const Var<T>& x) { e.forward(x); }
+    requires kConstEncoder
   {
     return embed_with(encoder_, clip);
   }
@@ -119,13 +121,13 @@ class FutureConditioner : public nn::Module {
   /// g straight from a clip: condition(embed(clip)).
   Var<T> forward(const Var<T>& clip) { return condition(embed(clip)); }
   Var<T> forward(const Var<T>& clip) const
-    requires requires(const Encoder& e, const Var<T>& x) { e.forward(x); }
+    requires kConstEncoder
   {
     return condition(embed(clip));
   }
   Var<T> operator()(const Var<T>& clip) { return forward(clip); }
   Var<T> operator()(const Var<T>& clip) const
-    requires requires(const Encoder& e, const Var<T>& x) { e.forward(x); }
+    requires kConstEncoder
   {
     return forward(clip);
   }
