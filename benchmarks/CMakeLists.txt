@@ -10,7 +10,14 @@ else()
   message(STATUS "fec benchmarks: libtorch not found, fec-only timings")
 endif()
 
+# The compiler and flags fec's side is built with, for each program's header (support/machine.hpp).
+string(TOUPPER "${CMAKE_BUILD_TYPE}" fec_bench_config)
+get_directory_property(fec_bench_options COMPILE_OPTIONS)
+list(JOIN fec_bench_options " " fec_bench_options)
+string(STRIP "${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}, ${CMAKE_BUILD_TYPE}: ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${fec_bench_config}} ${fec_bench_options}" fec_bench_flags)
+
 add_library(fec_bench_support INTERFACE)
+target_compile_definitions(fec_bench_support INTERFACE "FEC_BENCH_BUILD_FLAGS=\"${fec_bench_flags}\"")
 target_include_directories(fec_bench_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(fec_bench_support INTERFACE fec::fec benchmark::benchmark)
 if(Torch_FOUND)

@@ -17,7 +17,7 @@
 #                                            run each fuzz target for SECONDS (default 60) or
 #                                            1,000,000 executions (tests/fuzz/run_fuzzers.sh)
 #   bash cmake/fec.sh asan [-- ARGS]         the default test run under AddressSanitizer and
-#                                            UndefinedBehaviorSanitizer (asan preset, GCC)
+#                                            UndefinedBehaviorSanitizer (asan preset: clang, -O1)
 #   bash cmake/fec.sh tsan [-- ARGS]         the threaded tests under ThreadSanitizer (tsan
 #                                            preset: clang, LLVM's OpenMP with Archer)
 #   bash cmake/fec.sh tidy                   clang-tidy (.clang-tidy) over every public header
@@ -36,7 +36,7 @@ packages=(build-essential cmake ninja-build pkg-config git libeigen3-dev nlohman
 bench_packages=(libbenchmark-dev libtorch-dev libopenblas0-pthread)
 test_packages=(chromium)
 fuzz_packages=(clang libclang-rt-14-dev)
-tsan_packages=(clang libclang-rt-14-dev libomp-14-dev)
+sanitizer_packages=(clang libclang-rt-14-dev libomp-14-dev)  # the asan and tsan presets
 tidy_packages=(clang-tidy libomp-14-dev)
 jobs=${FEC_JOBS:-$(nproc 2>/dev/null || echo 2)}
 
@@ -125,9 +125,12 @@ cmd_bench() {
   local programs=() exe
   while IFS= read -r exe; do programs+=("$exe"); done < <(find_programs "$build/benchmarks" 'fec_*_bench')
   [ ${#programs[@]} -gt 0 ] || die "no benchmark programs (fec_*_bench) were built under $build/benchmarks"
+  # This workspace's environment pins OpenBLAS to its AVX2 kernel (OPENBLAS_CORETYPE, with
+  # OPENBLAS_L2_SIZE), about half the AVX-512 kernel's speed: unset both for the benchmark
+  # programs alone, so the anchor runs the kernel OpenBLAS picks for this CPU.
   for exe in "${programs[@]}"; do
     say "running $exe $*"
-    "$exe" "$@"
+    env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "$exe" "$@"
   done
 }
 
@@ -143,12 +146,12 @@ sanitized() {
 }
 
 cmd_asan() {
-  install_missing "${packages[@]}" "${test_packages[@]}"
+  install_missing "${packages[@]}" "${test_packages[@]}" "${sanitizer_packages[@]}"
   sanitized asan "$@"
 }
 
 cmd_tsan() {
-  install_missing "${packages[@]}" "${tsan_packages[@]}"
+  install_missing "${packages[@]}" "${sanitizer_packages[@]}"
   sanitized tsan "$@"
 }
 

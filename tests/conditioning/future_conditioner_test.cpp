@@ -33,7 +33,8 @@ Tensor<double> reference_bins(const Tensor<double>& e, fec::index_t bins) {
 class BinsTest : public ::testing::TestWithParam<std::pair<fec::index_t, fec::index_t>> {};
 
 TEST_P(BinsTest, MatchTheUnevenBinRule) {
-  const auto [t, b] = GetParam();
+  const fec::index_t t = GetParam().first;
+  const fec::index_t b = GetParam().second;  // not a structured binding: clang 14 cannot capture one
   fec::Generator gen(t * 100 + b);
   const Tensor<double> e = fec::randn<double>({t, 5}, gen);
   const Var<double> u = temporal_bins(Var<double>(e), b);

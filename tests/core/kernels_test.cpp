@@ -195,7 +195,7 @@ TEST(Kernels, GemmTransposesLeadingDimsAlphaBeta) {
   EXPECT_EQ(c.to_vector(), (std::vector<double>{0, 0, 0, 0}));
 }
 
-// A split product (C cut into kGemmRowBlock-row blocks) packs op(B) once for all blocks; it
+// On Eigen's path, a split product (C cut into kGemmRowBlock-row blocks) packs op(B) once for all blocks; it
 // must give the bits of the per-block products it replaces (one gemm_block per block, which
 // packs op(B) itself). Shapes: depth and width past Eigen's cache blocks (several kc / mc
 // panels), a short last block (m = 300) and one of a single row (m = 129), each transpose
@@ -225,11 +225,14 @@ void expect_split_gemm_matches_per_block(index_t m, index_t n, index_t kk, T bet
 }
 
 TEST(Kernels, SplitGemmGivesThePerBlockProductsBits) {
+  // Eigen's path: float products would otherwise run the SIMD kernel (gemm_simd_test.cpp).
+  const k::GemmIsa previous = k::set_gemm_isa(k::GemmIsa::portable);
   expect_split_gemm_matches_per_block<float>(256, 256, 256, 0.0f);
   expect_split_gemm_matches_per_block<float>(300, 700, 1100, 1.0f);
   expect_split_gemm_matches_per_block<float>(129, 90, 800, 0.5f);
   expect_split_gemm_matches_per_block<double>(192, 520, 600, 0.0);
   expect_split_gemm_matches_per_block<double>(130, 33, 400, 0.5);
+  k::set_gemm_isa(previous);
 }
 
 }  // namespace FEC_TEST_UNIT

@@ -5,6 +5,7 @@
 // (bitwise the same for the same seed, best weights restored).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -216,9 +217,12 @@ TEST(BCDataset, HistoryFutureAndChunkIndexing) {
   data.add(p, demo);
   EXPECT_EQ(data.num_segments(), 1);
   EXPECT_EQ(data.num_samples(), 5);
-  // The cached embeddings are the encoder's, frame by frame.
+  // The cached embeddings are the encoder's, frame by frame, to float rounding: the dataset
+  // encodes a demonstration's frames as one batch (the matrix-matrix GEMM kernel), this one
+  // frame alone (the matrix-vector kernel, which sums in another order).
   const Tensor<float> e3 = p.embed(Var<float>(demo.frames.select0(3))).value();
-  for (index_t j = 0; j < 6; ++j) EXPECT_EQ(data.segment(0).embeddings.at({3, 0, j}), e3.at({0, j}));
+  for (index_t j = 0; j < 6; ++j)
+    EXPECT_NEAR(data.segment(0).embeddings.at({3, 0, j}), e3.at({0, j}), 1e-6f * std::max(1.0f, std::abs(e3.at({0, j}))));
   auto batch = data.make_batch(2);
   const std::vector<fec::policy::BCSample> s{{0, 0}, {0, 4}};
   data.fill(s, batch);

@@ -111,4 +111,29 @@ void parallel_for(index_t begin, index_t end, index_t grain, Body&& body) {
   body(begin, end);
 }
 
+/// Runs body(t, threads) on each of `threads` threads of one parallel region (t = 0 ..
+/// threads - 1), so that phases separated by parallel_barrier() share one region instead of
+/// paying for one each (entering a region costs microseconds). threads <= 1, or a call from
+/// inside a parallel region, runs body(0, 1) on this thread.
+template <class Body>
+void parallel_region(int threads, Body&& body) {
+#if defined(FEC_HAS_OPENMP)
+  if (threads > 1 && !in_parallel_region()) {
+#pragma omp parallel num_threads(threads)
+    body(omp_get_thread_num(), omp_get_num_threads());
+    return;
+  }
+#endif
+  (void)threads;
+  body(0, 1);
+}
+
+/// Waits until every thread of the parallel_region() has reached it. Call it only from a
+/// parallel_region body that got threads > 1 (elsewhere it would bind to an enclosing region).
+inline void parallel_barrier() {
+#if defined(FEC_HAS_OPENMP)
+#pragma omp barrier
+#endif
+}
+
 }  // namespace fec

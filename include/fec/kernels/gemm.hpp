@@ -1,8 +1,13 @@
-// fec/kernels/gemm.hpp: C = alpha * op(A) op(B) + beta * C on row-major buffers, through
-// Eigen (or the BLAS behind it with EIGEN_USE_BLAS). The only place fec multiplies
-// matrices; every matmul, linear and convolution lowers to it.
+// fec/kernels/gemm.hpp: C = alpha * op(A) op(B) + beta * C on row-major buffers. The only
+// place fec multiplies matrices; every matmul, linear and convolution lowers to it.
 //
-// Threads: fec, not Eigen, parallelises GEMM. Large products are cut into fixed blocks of
+// Kernels: float matrix-matrix products on x86-64 run fec's AVX-512 or AVX2+FMA kernel
+// (gemm_simd.hpp), picked by a CPU check whatever the compiler flags; everything else
+// (double, matrix-vector shapes, other CPUs, set_gemm_isa(GemmIsa::portable)) runs Eigen's
+// kernels (or the BLAS behind Eigen with EIGEN_USE_BLAS, which also turns the SIMD path off).
+//
+// Threads: fec, not Eigen, parallelises GEMM. The SIMD path cuts C into tasks by shape alone
+// (gemm_simd.hpp). On the Eigen path, large products are cut into fixed blocks of
 // kGemmRowBlock rows of C — the cut depends on the shapes only, never on the thread count —
 // and each block is one single-threaded Eigen product, run on parallel_for's threads. Every
 // element of C is therefore summed in the same order with 1 thread or 16: results are
@@ -15,10 +20,12 @@
 #include <algorithm>
 #include <cstdlib>
 #include <new>
+#include <type_traits>
 
 #include "fec/core/allocator.hpp"
 #include "fec/core/parallel.hpp"
 #include "fec/core/shape.hpp"
+#include "fec/kernels/gemm_simd.hpp"
 
 namespace fec::kernels {
 
@@ -194,6 +201,16 @@ template <class T>
 void gemm(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, T alpha, const T* a, index_t lda, const T* b,
           index_t ldb, T beta, T* c, index_t ldc) {
   if (m == 0 || n == 0) return;
+#if !defined(EIGEN_USE_BLAS)
+  if constexpr (std::is_same_v<T, float>) {
+    // Matrix-matrix shapes; a row or a column of C stays on Eigen's matrix-vector kernels.
+    if (m > 1 && n > 1 && k > 0 && m + n + k >= 20) {
+      const GemmIsa isa = gemm_isa();
+      if (isa != GemmIsa::portable && detail::simd_sgemm(isa, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc))
+        return;
+    }
+  }
+#endif
   detail::keep_eigen_single_threaded();
   // Split only products worth it; the decision and the cut depend on the shapes alone.
   const bool split = m >= 2 * kGemmRowBlock && double(m) * double(n) * double(k) >= double(1 << 20);

@@ -1,0 +1,161 @@
+// tests/core/gemm_simd_test.cpp: fec's SIMD float GEMM (kernels/gemm_simd.hpp) against a
+// double-precision reference, for each kernel this CPU can run (AVX-512, AVX2+FMA): odd
+// shapes (1, 7, 17 and sizes across the tile, row-block and depth-chunk edges), each
+// transpose pair, alpha and beta (beta 0 must not read C: it holds NaN there), leading
+// dimensions past the logical width (the padding stays untouched); results bitwise the same
+// for 1 and 2 threads; and the dispatch: gemm() runs the CPU's best kernel, set_gemm_isa()
+// caps it, and portable gives Eigen's bits.
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cmath>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "fec/core/parallel.hpp"
+#include "fec/core/random.hpp"
+#include "fec/kernels/gemm.hpp"
+
+namespace FEC_TEST_UNIT {  // unique per file in the unity build (tests/CMakeLists.txt)
+
+using fec::index_t;
+using fec::Tensor;
+namespace k = fec::kernels;
+
+/// Restores the kernel cap when a test ends.
+struct IsaCap {
+  explicit IsaCap(k::GemmIsa isa) : previous(k::set_gemm_isa(isa)) {}
+  ~IsaCap() { k::set_gemm_isa(previous); }
+  IsaCap(const IsaCap&) = delete;
+  IsaCap& operator=(const IsaCap&) = delete;
+  k::GemmIsa previous;
+};
+
+/// The SIMD kernels this CPU runs.
+std::vector<k::GemmIsa> simd_isas() {
+  std::vector<k::GemmIsa> out;
+  for (k::GemmIsa isa : {k::GemmIsa::avx512, k::GemmIsa::avx2})
+    if (static_cast<int>(isa) <= static_cast<int>(k::detail::detected_gemm_isa())) out.push_back(isa);
+  return out;
+}
+
+struct Operands {
+  index_t m, n, kk, lda, ldb, ldc;
+  bool ta, tb;
+  Tensor<float> a, b, c;
+};
+
+Operands make_operands(index_t m, index_t n, index_t kk, bool ta, bool tb, std::uint64_t seed) {
+  fec::Generator g(seed);
+  const index_t ar = ta ? kk : m, ac = ta ? m : kk, br = tb ? n : kk, bc = tb ? kk : n;
+  Operands o{m, n, kk, ac + 1, bc + 3, n + 2, ta, tb, {}, {}, {}};
+  o.a = fec::randn<float>({ar, o.lda}, g);
+  o.b = fec::randn<float>({br, o.ldb}, g);
+  o.c = fec::randn<float>({m, o.ldc}, g);
+  return o;
+}
+
+/// C after k::gemm(alpha, beta) checked against the double reference: every element within
+/// 1e-5 of the sum of the magnitudes of its terms; the padding columns unchanged.
+void expect_matches_reference(const Operands& o, float alpha, float beta, k::GemmIsa isa) {
+  Tensor<float> c = o.c.clone();
+  if (beta == 0.0f)  // beta 0 overwrites: whatever C holds must not reach the result
+    for (index_t i = 0; i < o.m; ++i)
+      for (index_t j = 0; j < o.n; ++j) c.data()[i * o.ldc + j] = std::numeric_limits<float>::quiet_NaN();
+  ASSERT_TRUE(k::detail::simd_sgemm(isa, o.ta, o.tb, o.m, o.n, o.kk, alpha, o.a.data(), o.lda, o.b.data(), o.ldb, beta,
+                                    c.data(), o.ldc));
+  index_t bad = 0;
+  for (index_t i = 0; i < o.m; ++i)
+    for (index_t j = 0; j < o.ldc; ++j) {
+      const float got = c.data()[i * o.ldc + j], before = o.c.data()[i * o.ldc + j];
+      if (j >= o.n) {
+        bad += got != before;
+        continue;
+      }
+      double acc = 0, magnitude = 0;
+      for (index_t p = 0; p < o.kk; ++p) {
+        const double x = double(o.ta ? o.a.data()[p * o.lda + i] : o.a.data()[i * o.lda + p]) *
+                         double(o.tb ? o.b.data()[j * o.ldb + p] : o.b.data()[p * o.ldb + j]);
+        acc += x;
+        magnitude += std::abs(x);
+      }
+      const double want = alpha * acc + (beta == 0.0f ? 0.0 : beta * double(before));
+      const double tol = 1e-5 * (std::abs(alpha) * magnitude + std::abs(beta * before)) + 1e-6;
+      bad += !(std::abs(double(got) - want) <= tol);  // NaN counts as bad
+    }
+  EXPECT_EQ(bad, 0);
+}
+
+TEST(SimdGemm, MatchesTheReferenceOnOddShapes) {
+  const auto isas = simd_isas();
+  if (isas.empty()) GTEST_SKIP() << "this CPU has neither AVX-512 nor AVX2+FMA";
+  for (k::GemmIsa isa : isas)
+    for (index_t m : {1, 7, 13, 17, 145, 300})
+      for (index_t n : {1, 7, 17, 33, 40})
+        for (index_t kk : {1, 7, 17, 257})
+          for (bool ta : {false, true})
+            for (bool tb : {false, true}) {
+              SCOPED_TRACE(std::string(k::to_string(isa)) + " " + std::to_string(m) + "x" + std::to_string(n) + "x" +
+                           std::to_string(kk) + (ta ? " A^T" : " A") + (tb ? " B^T" : " B"));
+              const Operands o = make_operands(m, n, kk, ta, tb, static_cast<std::uint64_t>(m * 1000 + n * 10 + kk));
+              expect_matches_reference(o, 1.0f, 0.0f, isa);
+              expect_matches_reference(o, -1.5f, 1.0f, isa);
+              expect_matches_reference(o, 0.75f, 0.5f, isa);
+            }
+}
+
+TEST(SimdGemm, WideAndDeepProductsMatchTheReference) {
+  // Several column blocks and depth chunks, a short last row block.
+  for (k::GemmIsa isa : simd_isas())
+    for (bool ta : {false, true})
+      for (bool tb : {false, true}) {
+        SCOPED_TRACE(std::string(k::to_string(isa)) + (ta ? " A^T" : " A") + (tb ? " B^T" : " B"));
+        const Operands o = make_operands(300, 700, 600, ta, tb, 11);
+        expect_matches_reference(o, 1.0f, 0.5f, isa);
+      }
+}
+
+TEST(SimdGemm, ThreadCountDoesNotChangeTheBits) {
+  const int threads = fec::num_threads();
+  for (k::GemmIsa isa : simd_isas()) {
+    // Few rows (tasks split the columns), many rows (tasks split the rows), deep (chunks).
+    for (const auto& [m, n, kk] : std::vector<std::array<index_t, 3>>{{20, 1000, 300}, {600, 90, 80}, {150, 150, 900}}) {
+      SCOPED_TRACE(std::string(k::to_string(isa)) + " " + std::to_string(m) + "x" + std::to_string(n) + "x" +
+                   std::to_string(kk));
+      const Operands o = make_operands(m, n, kk, false, true, 5);
+      Tensor<float> one = o.c.clone(), two = o.c.clone();
+      fec::set_num_threads(1);
+      k::detail::simd_sgemm(isa, false, true, m, n, kk, 1.0f, o.a.data(), o.lda, o.b.data(), o.ldb, 0.5f, one.data(), o.ldc);
+      fec::set_num_threads(2);
+      k::detail::simd_sgemm(isa, false, true, m, n, kk, 1.0f, o.a.data(), o.lda, o.b.data(), o.ldb, 0.5f, two.data(), o.ldc);
+      fec::set_num_threads(threads);
+      EXPECT_TRUE(fec::bitwise_equal(one, two));
+    }
+  }
+}
+
+TEST(SimdGemm, GemmRunsTheBestKernelAndTheCapHolds) {
+  const Operands o = make_operands(64, 48, 40, false, false, 3);
+  const auto run = [&] {
+    Tensor<float> c = o.c.clone();
+    k::gemm(false, false, o.m, o.n, o.kk, 1.0f, o.a.data(), o.lda, o.b.data(), o.ldb, 0.0f, c.data(), o.ldc);
+    return c;
+  };
+  EXPECT_EQ(k::gemm_isa(), k::detail::detected_gemm_isa());
+  for (k::GemmIsa isa : simd_isas()) {  // gemm() gives the bits of the kernel it reports
+    const IsaCap cap(isa);
+    EXPECT_EQ(k::gemm_isa(), isa);
+    Tensor<float> want = o.c.clone();
+    k::detail::simd_sgemm(isa, false, false, o.m, o.n, o.kk, 1.0f, o.a.data(), o.lda, o.b.data(), o.ldb, 0.0f,
+                          want.data(), o.ldc);
+    EXPECT_TRUE(fec::bitwise_equal(run(), want)) << k::to_string(isa);
+  }
+  const IsaCap cap(k::GemmIsa::portable);  // Eigen's path
+  EXPECT_EQ(k::gemm_isa(), k::GemmIsa::portable);
+  Tensor<float> want = o.c.clone();
+  k::detail::gemm_block(false, false, o.m, o.n, o.kk, 1.0f, o.a.data(), o.lda, o.b.data(), o.ldb, 0.0f, want.data(), o.ldc);
+  EXPECT_TRUE(fec::bitwise_equal(run(), want));
+}
+
+}  // namespace FEC_TEST_UNIT
