@@ -36,7 +36,7 @@ std::atomic<long> g_allocations{0};
 // FEC_ALLOC_TRACE=1 prints a backtrace of each counted allocation (to find a new one).
 std::atomic<bool> g_trace{false};
 thread_local bool t_in_trace = false;
-void note_allocation() {
+[[maybe_unused]] void note_allocation() {  // unused when the sanitizers own malloc
   g_allocations.fetch_add(1, std::memory_order_relaxed);
   if (g_trace.load(std::memory_order_relaxed) && !t_in_trace) {
     t_in_trace = true;

@@ -4,7 +4,8 @@
 // transpose pair, alpha and beta (beta 0 must not read C: it holds NaN there), leading
 // dimensions past the logical width (the padding stays untouched); results bitwise the same
 // for 1 and 2 threads; and the dispatch: gemm() runs the CPU's best kernel, set_gemm_isa()
-// caps it, and portable gives Eigen's bits.
+// caps it, and portable gives Eigen's bits; a prepacked left operand (GemmLhs) gives gemm()'s
+// bits.
 #include <gtest/gtest.h>
 
 #include <array>
@@ -156,6 +157,37 @@ TEST(SimdGemm, GemmRunsTheBestKernelAndTheCapHolds) {
   Tensor<float> want = o.c.clone();
   k::detail::gemm_block(false, false, o.m, o.n, o.kk, 1.0f, o.a.data(), o.lda, o.b.data(), o.ldb, 0.0f, want.data(), o.ldc);
   EXPECT_TRUE(fec::bitwise_equal(run(), want));
+}
+
+TEST(SimdGemm, PrepackedLhsGivesGemmsBits) {
+  // One packed op(A) against several op(B) of different widths (a convolution's weights against
+  // its column blocks), both transposes, beta 0 and 1; and the fallbacks (a narrow C takes
+  // gemm()'s transposed route, a double GemmLhs is gemm()) agree too.
+  for (bool ta : {false, true}) {
+    const Operands o = make_operands(70, 300, 600, ta, false, 21);
+    const k::GemmLhs<float> lhs(ta, o.m, o.kk, o.a.data(), o.lda);
+    for (const index_t n : {300, 33, 5})
+      for (const float beta : {0.0f, 1.0f}) {
+        SCOPED_TRACE(std::string(ta ? "A^T" : "A") + " n " + std::to_string(n) + " beta " + std::to_string(beta));
+        Tensor<float> got = o.c.clone(), want = o.c.clone();
+        lhs.product(false, n, 1.5f, o.b.data(), o.ldb, beta, got.data(), o.ldc);
+        k::gemm(ta, false, o.m, n, o.kk, 1.5f, o.a.data(), o.lda, o.b.data(), o.ldb, beta, want.data(), o.ldc);
+        EXPECT_TRUE(fec::bitwise_equal(got, want));
+      }
+  }
+  fec::Generator g(4);
+  const Tensor<double> a = fec::randn<double>({9, 8}, g), b = fec::randn<double>({8, 7}, g);
+  Tensor<double> got = Tensor<double>::zeros({9, 7}), want = Tensor<double>::zeros({9, 7});
+  k::GemmLhs<double>(false, 9, 8, a.data(), 8).product(false, 7, 1.0, b.data(), 7, 0.0, got.data(), 7);
+  k::gemm(false, false, 9, 7, 8, 1.0, a.data(), 8, b.data(), 7, 0.0, want.data(), 7);
+  EXPECT_TRUE(fec::bitwise_equal(got, want));
+}
+
+TEST(SimdGemm, OneLiveGemmLhsPerThread) {
+  if (simd_isas().empty()) GTEST_SKIP() << "no SIMD kernel: GemmLhs packs nothing";
+  const Operands o = make_operands(20, 40, 30, false, false, 2);
+  const k::GemmLhs<float> first(false, o.m, o.kk, o.a.data(), o.lda);
+  EXPECT_THROW(k::GemmLhs<float>(false, o.m, o.kk, o.a.data(), o.lda), fec::Error);
 }
 
 }  // namespace FEC_TEST_UNIT

@@ -3,6 +3,9 @@
 // uneven-bin rule used by FEC's temporal binning, gradient checks in double, errors.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <limits>
+
 #include "conv_fixture_case.hpp"
 #include "fec/nn/pooling.hpp"
 #include "support/gradcheck.hpp"
@@ -121,6 +124,31 @@ TEST(MaxPool2d, ResNetStemShapeAndRouting) {
   EXPECT_EQ(y.item(), 3.0f);
   y.backward();
   EXPECT_EQ(x.grad().to_vector(), (std::vector<float>{0, 1, 0, 0}));
+}
+
+// Without a graph (no-grad, or an input that needs no gradient) max pooling skips the argmax
+// and runs max_pool_values; its outputs must be the recording path's bits, NaN included, for
+// strides, padding, dilation and ceil_mode in 1-3 D.
+TEST(MaxPool, ValuesWithoutAGraphEqualTheRecordingPath) {
+  Generator gen(12);
+  Tensor<float> x2 = fec::randn<float>({2, 3, 11, 9}, gen);
+  x2.at({1, 2, 4, 5}) = std::numeric_limits<float>::quiet_NaN();
+  const Tensor<float> x1 = fec::randn<float>({2, 3, 17}, gen), x3 = fec::randn<float>({1, 2, 5, 7, 6}, gen);
+  const auto both = [](const Tensor<float>& x, auto pool) {
+    const Var<float> leaf(x.clone(), true);
+    const Tensor<float> recorded = pool(leaf).value();
+    fec::NoGradGuard ng;
+    const Tensor<float> plain = pool(Var<float>(x)).value();
+    EXPECT_TRUE(fec::bitwise_equal(recorded, plain));
+    return recorded;
+  };
+  const Tensor<float> y = both(x2, [](const Var<float>& v) { return fec::max_pool2d(v, {.kernel = 3, .stride = 2, .padding = 1}); });
+  EXPECT_TRUE(std::isnan(y.at({1, 2, 2, 2})));  // the window around the NaN
+  both(x2, [](const Var<float>& v) {
+    return fec::max_pool2d(v, {.kernel = {2, 3}, .stride = {1, 2}, .padding = {1, 1}, .dilation = {2, 1}, .ceil_mode = true});
+  });
+  both(x1, [](const Var<float>& v) { return fec::max_pool1d(v, {.kernel = 4, .stride = 3, .padding = 2}); });
+  both(x3, [](const Var<float>& v) { return fec::max_pool3d(v, {.kernel = {1, 3, 3}, .stride = {1, 2, 2}, .padding = {0, 1, 1}}); });
 }
 
 TEST(PoolGradcheck, Functional) {

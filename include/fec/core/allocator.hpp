@@ -250,7 +250,14 @@ struct PoolAllocator {
 /// convolution columns). Each slot grows to the largest request seen on its thread and is then
 /// reused, so steady-state kernels allocate nothing and do not race other threads for cached
 /// buffers. It is not tensor storage: memory_stats() does not count it.
-enum class ScratchSlot : std::size_t { gemm_packing, gemm_shared_lhs, gemm_transposed_out, conv_columns, count };
+enum class ScratchSlot : std::size_t {
+  gemm_packing,
+  gemm_shared_lhs,
+  gemm_transposed_out,
+  gemm_prepacked_lhs,
+  conv_columns,
+  count
+};
 
 class ThreadScratch {
  public:

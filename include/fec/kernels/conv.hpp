@@ -23,6 +23,7 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <optional>
 #include <vector>
 
 #include "fec/core/parallel.hpp"
@@ -105,6 +106,11 @@ void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, 
   const index_t xs = g.in_channels * g.in_plane(), ys = g.out_channels * P;
   const index_t R = output_rows(g), rb = rows_per_block<T>(g);
   const bool direct = g.is_pointwise();
+  // One group: the weights are op(A) of every product below (each column block of each
+  // sample); packed once for all of them when there are several (one product packs them as
+  // it goes, which keeps the packed copy in cache).
+  std::optional<GemmLhs<T>> weights;
+  if (g.groups == 1 && g.batch * ((R + rb - 1) / rb) > 1) weights.emplace(false, cog, K, w, K);
   detail::for_each_batch_chunk(g.batch, detail::batch_chunks(g.batch), [&](index_t, index_t n0, index_t n1) {
     // The column block lives in this thread's scratch: reused across calls, no race for cached buffers.
     T* ws = direct ? nullptr
@@ -122,6 +128,10 @@ void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, 
           vol2col(g, col, ws, r0 * OW, r1 * OW);
           col = ws;
           ldb = cols;
+        }
+        if (weights) {
+          weights->product(false, cols, T(1), col, ldb, bias ? T(1) : T(0), yn + r0 * OW, P);
+          continue;
         }
         for (index_t grp = 0; grp < g.groups; ++grp)
           gemm(false, false, cog, cols, K, T(1), w + grp * cog * K, K, col + grp * K * ldb, ldb, bias ? T(1) : T(0),

@@ -23,6 +23,7 @@
 #include <type_traits>
 
 #include "fec/core/allocator.hpp"
+#include "fec/core/error.hpp"
 #include "fec/core/parallel.hpp"
 #include "fec/core/shape.hpp"
 #include "fec/kernels/gemm_simd.hpp"
@@ -193,6 +194,17 @@ void split_gebp_product(index_t m, index_t n, index_t k, T alpha, const T* a, in
   });
 }
 
+/// Whether gemm() gives a float product of this shape to the SIMD kernel (when the CPU has
+/// one): matrix-matrix shapes; a row or a column of C stays on Eigen's matrix-vector kernels.
+inline bool takes_simd_path(index_t m, index_t n, index_t k) {
+#if defined(EIGEN_USE_BLAS)
+  (void)m, (void)n, (void)k;
+  return false;
+#else
+  return m > 1 && n > 1 && k > 0 && m + n + k >= 20;
+#endif
+}
+
 }  // namespace detail
 
 /// Row-major GEMM with leading dimensions; op(X) is X or X^T as trans_x says.
@@ -201,16 +213,11 @@ template <class T>
 void gemm(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, T alpha, const T* a, index_t lda, const T* b,
           index_t ldb, T beta, T* c, index_t ldc) {
   if (m == 0 || n == 0) return;
-#if !defined(EIGEN_USE_BLAS)
   if constexpr (std::is_same_v<T, float>) {
-    // Matrix-matrix shapes; a row or a column of C stays on Eigen's matrix-vector kernels.
-    if (m > 1 && n > 1 && k > 0 && m + n + k >= 20) {
-      const GemmIsa isa = gemm_isa();
-      if (isa != GemmIsa::portable && detail::simd_sgemm(isa, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc))
-        return;
-    }
+    if (detail::takes_simd_path(m, n, k) &&
+        detail::simd_sgemm(gemm_isa(), trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc))
+      return;
   }
-#endif
   detail::keep_eigen_single_threaded();
   // Split only products worth it; the decision and the cut depend on the shapes alone.
   const bool split = m >= 2 * kGemmRowBlock && double(m) * double(n) * double(k) >= double(1 << 20);
@@ -237,5 +244,76 @@ void gemm(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, T alpha, 
     }
   });
 }
+
+namespace detail {
+inline bool& gemm_lhs_alive() {
+  thread_local bool alive = false;
+  return alive;
+}
+}  // namespace detail
+
+/// The left operand op(A) [m, k] of several products gemm(trans_a, trans_b, m, n, k, ...) that
+/// differ in op(B) and C (a convolution's weights against each column block and sample). On
+/// the SIMD float path op(A) is packed once, here, into this thread's scratch, and product()
+/// skips packing it; the results are gemm()'s bits either way. Elsewhere product() is gemm().
+/// A holds this thread's packing slot: at most one GemmLhs per thread is alive at a time.
+/// product() may run on other threads while this one keeps the GemmLhs alive.
+template <class T>
+class GemmLhs {
+ public:
+  GemmLhs(bool trans_a, index_t m, index_t k, const T* a, index_t lda)
+      : trans_a_(trans_a), m_(m), k_(k), a_(a), lda_(lda) {
+#if defined(FEC_HAS_SIMD_GEMM)
+    if constexpr (std::is_same_v<T, float>) {
+      isa_ = gemm_isa();
+      if (isa_ == GemmIsa::portable || m < 2 || k < 1) return;
+      FEC_CHECK(!detail::gemm_lhs_alive(), Error, "GemmLhs: another GemmLhs is alive on this thread");
+      detail::gemm_lhs_alive() = true;
+      const std::size_t floats = isa_ == GemmIsa::avx512 ? simd_gemm::packed_a_floats<GemmIsa::avx512>(m, k)
+                                                         : simd_gemm::packed_a_floats<GemmIsa::avx2>(m, k);
+      float* dst = fec::detail::thread_scratch<float>(fec::detail::ScratchSlot::gemm_prepacked_lhs, floats);
+      if (isa_ == GemmIsa::avx512)
+        simd_gemm::pack_a_whole<GemmIsa::avx512>(trans_a, m, k, a, lda, dst);
+      else
+        simd_gemm::pack_a_whole<GemmIsa::avx2>(trans_a, m, k, a, lda, dst);
+      packed_ = dst;
+    }
+#endif
+  }
+  ~GemmLhs() {
+    if (packed_) detail::gemm_lhs_alive() = false;
+  }
+  GemmLhs(const GemmLhs&) = delete;
+  GemmLhs& operator=(const GemmLhs&) = delete;
+
+  /// C [m, n] = alpha op(A) op(B) + beta C, op(B) [k, n].
+  void product(bool trans_b, index_t n, T alpha, const T* b, index_t ldb, T beta, T* c, index_t ldc) const {
+#if defined(FEC_HAS_SIMD_GEMM)
+    if constexpr (std::is_same_v<T, float>) {
+      if (packed_ && n > 0 && gemm_isa() == isa_ && detail::takes_simd_path(m_, n, k_)) {
+        if (isa_ == GemmIsa::avx512 && simd_gemm::runs_direct<GemmIsa::avx512>(m_, n)) {
+          simd_gemm::gemm_direct<GemmIsa::avx512>(trans_a_, trans_b, m_, n, k_, alpha, a_, lda_, b, ldb, beta, c, ldc,
+                                                  packed_);
+          return;
+        }
+        if (isa_ == GemmIsa::avx2 && simd_gemm::runs_direct<GemmIsa::avx2>(m_, n)) {
+          simd_gemm::gemm_direct<GemmIsa::avx2>(trans_a_, trans_b, m_, n, k_, alpha, a_, lda_, b, ldb, beta, c, ldc,
+                                                packed_);
+          return;
+        }
+      }
+    }
+#endif
+    gemm(trans_a_, trans_b, m_, n, k_, alpha, a_, lda_, b, ldb, beta, c, ldc);
+  }
+
+ private:
+  bool trans_a_;
+  index_t m_, k_;
+  const T* a_;
+  index_t lda_;
+  GemmIsa isa_ = GemmIsa::portable;
+  const float* packed_ = nullptr;
+};
 
 }  // namespace fec::kernels

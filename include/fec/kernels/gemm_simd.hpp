@@ -10,8 +10,9 @@
 // Layout (BLIS's packing, with C row-major and the vectors along C's rows):
 //   both operands are packed once per call, in kKc-deep chunks of the depth: op(B) into strips
 //   of kNr columns, each k-major (kNr floats per k, zero-padded past n), shared by the threads;
-//   op(A) into panels of kMr rows, each k-major, by the thread whose tasks read them (a short
-//   last panel runs a kernel compiled for its row count, so no padding rows are computed);
+//   op(A) into panels of kMr rows, each k-major, by the thread whose tasks read them, a row
+//   block and a depth chunk at a time just before use (a short last panel runs a kernel
+//   compiled for its row count, so no padding rows are computed);
 //   C is cut into tasks of kMc rows by a group of strips (the cut depends on the shape only);
 //   a task runs the micro-kernel over its (strip, panel) pairs chunk by chunk, strip outer, so
 //   a strip (kKc x kNr floats) stays in L1 while the block's panels stream from L2.
@@ -282,10 +283,33 @@ void run_kernel(index_t kc, const float* pa, const float* pb, float* c, index_t 
 /// and 2^21 multiply-adds take a core about 10 us.
 inline constexpr double kMacsPerThread = double(1 << 21);
 
-/// C = alpha op(A) op(B) + beta C (row-major, leading dimensions), k >= 1.
+/// Floats of op(A) [m, k] packed whole for `Isa` (pack_a_whole).
+template <GemmIsa Isa>
+std::size_t packed_a_floats(index_t m, index_t k) {
+  constexpr index_t kMr = Tile<Isa>::kMr;
+  return static_cast<std::size_t>(k * ((m + kMr - 1) / kMr) * kMr);
+}
+
+/// Packs all of op(A) [m, k] into dst (packed_a_floats floats), chunk-major: chunk q is the
+/// ceil(m / kMr) panels of kc(q) x kMr and starts at q * kKc * panels * kMr.
+template <GemmIsa Isa>
+void pack_a_whole(bool trans_a, index_t m, index_t k, const float* a, index_t lda, float* dst) {
+  constexpr index_t kMr = Tile<Isa>::kMr;
+  const index_t panels = (m + kMr - 1) / kMr;
+  for (index_t q = 0; q * kKc < k; ++q)
+    for (index_t r = 0; r < panels; ++r) {
+      const index_t kc = std::min(kKc, k - q * kKc);
+      pack_a_panel<kMr>(trans_a, a, lda, r * kMr, std::min(kMr, m - r * kMr), q * kKc, kc,
+                        dst + q * kKc * panels * kMr + r * kc * kMr);
+    }
+}
+
+/// C = alpha op(A) op(B) + beta C (row-major, leading dimensions), k >= 1. With
+/// `prepacked_a` (pack_a_whole's output for this op(A)), a and lda are not read.
 template <GemmIsa Isa>
 void gemm_direct(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, float alpha, const float* a,
-                 index_t lda, const float* b, index_t ldb, float beta, float* c, index_t ldc) {
+                 index_t lda, const float* b, index_t ldb, float beta, float* c, index_t ldc,
+                 const float* prepacked_a = nullptr) {
   constexpr index_t kMr = Tile<Isa>::kMr, kNr = Tile<Isa>::kNr, kMcMax = Tile<Isa>::kMc;
   const index_t strips = (n + kNr - 1) / kNr, panels = (m + kMr - 1) / kMr, chunks = (k + kKc - 1) / kKc;
   const auto chunk_depth = [&](index_t q) { return std::min(kKc, k - q * kKc); };
@@ -300,9 +324,8 @@ void gemm_direct(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, fl
   const index_t group_strips = (strips + groups - 1) / groups;
   const index_t col_groups = (strips + group_strips - 1) / group_strips, tasks = row_blocks * col_groups;
   // op(B) is packed once, shared by all threads, chunk-major: chunk q is `strips` strips of
-  // kc(q) x kNr and starts at q * kKc * strips * kNr. Each thread packs the panels of op(A)
-  // its own tasks read into its own buffer (so they are in its L2 and written by no one else),
-  // chunk-major too: chunk q is its panels of kc(q) x kMr.
+  // kc(q) x kNr and starts at q * kKc * strips * kNr. op(A) is packed by each thread for its
+  // own tasks (below).
   float* packed_b = fec::detail::thread_scratch<float>(fec::detail::ScratchSlot::gemm_shared_lhs,
                                                        static_cast<std::size_t>(k * strips * kNr));
   const Merge first = beta == 0.0f ? Merge::overwrite : beta == 1.0f ? Merge::add : Merge::scale;
@@ -317,35 +340,44 @@ void gemm_direct(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, fl
       pack_b_strip<kNr>(trans_b, b, ldb, q * kKc, kc, s * kNr, std::min(kNr, n - s * kNr),
                         packed_b + q * kKc * strips * kNr + s * kc * kNr);
     }
-    const index_t t0 = tasks * t / nt, t1 = tasks * (t + 1) / nt;
-    const index_t p0 = t0 < t1 ? (t0 / col_groups) * mc / kMr : 0;
-    const index_t p1 = t0 < t1 ? std::min(panels, ((t1 - 1) / col_groups + 1) * mc / kMr) : 0;
-    float* packed_a = fec::detail::thread_scratch<float>(fec::detail::ScratchSlot::gemm_packing,
-                                                         static_cast<std::size_t>(k * (p1 - p0) * kMr));
-    for (index_t q = 0; q < chunks; ++q)
-      for (index_t r = p0; r < p1; ++r) {
-        const index_t kc = chunk_depth(q);
-        pack_a_panel<kMr>(trans_a, a, lda, r * kMr, std::min(kMr, m - r * kMr), q * kKc, kc,
-                          packed_a + q * kKc * (p1 - p0) * kMr + (r - p0) * kc * kMr);
-      }
     if (nt > 1) parallel_barrier();
-    for (index_t task = t0; task < t1; ++task) {
-      const index_t i0 = (task / col_groups) * mc, rows = std::min(mc, m - i0);
-      const index_t s0 = (task % col_groups) * group_strips, s1 = std::min(strips, s0 + group_strips);
+    // This thread's tasks, a row block at a time: per depth chunk, the block's panels of
+    // op(A) are packed just before use (mc x kKc floats, in L2) unless prepacked, then every
+    // task of the block in this thread's range runs that chunk.
+    float* own = prepacked_a ? nullptr
+                             : fec::detail::thread_scratch<float>(fec::detail::ScratchSlot::gemm_packing,
+                                                                  static_cast<std::size_t>(mc * kKc));
+    const index_t t1 = tasks * (t + 1) / nt;
+    for (index_t task0 = tasks * t / nt; task0 < t1;) {
+      const index_t block = task0 / col_groups, task1 = std::min(t1, (block + 1) * col_groups);
+      const index_t i0 = block * mc, rows = std::min(mc, m - i0);
       for (index_t q = 0; q < chunks; ++q) {
         const index_t kc = chunk_depth(q);
         const Merge merge = q == 0 ? first : Merge::add;
-        const float* pa = packed_a + q * kKc * (p1 - p0) * kMr + (i0 / kMr - p0) * kc * kMr;
-        for (index_t s = s0; s < s1; ++s) {
-          const float* pb = packed_b + q * kKc * strips * kNr + s * kc * kNr;
-          const index_t j0 = s * kNr, nr = std::min(kNr, n - j0);
+        const float* pa = prepacked_a ? prepacked_a + q * kKc * panels * kMr + (i0 / kMr) * kc * kMr : own;
+        if (!prepacked_a)
           for (index_t ir = 0; ir < rows; ir += kMr)
-            run_kernel<Isa>(kc, pa + (ir / kMr) * kc * kMr, pb, c + (i0 + ir) * ldc + j0, ldc,
-                            std::min(kMr, rows - ir), nr, alpha, merge, beta);
+            pack_a_panel<kMr>(trans_a, a, lda, i0 + ir, std::min(kMr, rows - ir), q * kKc, kc, own + (ir / kMr) * kc * kMr);
+        for (index_t task = task0; task < task1; ++task) {
+          const index_t s0 = (task % col_groups) * group_strips, s1 = std::min(strips, s0 + group_strips);
+          for (index_t s = s0; s < s1; ++s) {
+            const float* pb = packed_b + q * kKc * strips * kNr + s * kc * kNr;
+            const index_t j0 = s * kNr, nr = std::min(kNr, n - j0);
+            for (index_t ir = 0; ir < rows; ir += kMr)
+              run_kernel<Isa>(kc, pa + (ir / kMr) * kc * kMr, pb, c + (i0 + ir) * ldc + j0, ldc,
+                              std::min(kMr, rows - ir), nr, alpha, merge, beta);
+          }
         }
       }
+      task0 = task1;
     }
   });
+}
+
+/// Whether gemm() below runs gemm_direct for this shape (rather than the transposed route).
+template <GemmIsa Isa>
+bool runs_direct(index_t m, index_t n) {
+  return 2 * n >= Tile<Isa>::kNr || m < 2 * n;
 }
 
 /// gemm_direct, except that a C with fewer columns than half a tile (the output layer of a
@@ -354,7 +386,7 @@ void gemm_direct(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, fl
 template <GemmIsa Isa>
 void gemm(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, float alpha, const float* a, index_t lda,
           const float* b, index_t ldb, float beta, float* c, index_t ldc) {
-  if (2 * n >= Tile<Isa>::kNr || m < 2 * n) {
+  if (runs_direct<Isa>(m, n)) {
     gemm_direct<Isa>(trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
     return;
   }

@@ -80,10 +80,55 @@ void for_each_window(const PoolGeometry& g, Start&& start, End&& end, F&& f) {
 
 }  // namespace detail
 
-/// y [planes, out] = max over each dilated window of x [planes, in]; argmax gets the flat
-/// in-plane index of each maximum (for max_pool_backward).
+/// max_pool_forward without the argmax: each output row is the maximum of its window's input
+/// rows, each of those a running maximum along the row, so the inner loops run over
+/// contiguous outputs (vectorisable) instead of one window at a time.
+template <class T>
+void max_pool_values(const PoolGeometry& g, const T* x, T* y) {
+  const index_t ip = g.in_plane(), op = g.out_plane();
+  const index_t OW = g.out[2], IW = g.in[2];
+  // Output column c reads input columns c * sw - pw + j * dw, j < kw, where they exist.
+  parallel_for(0, g.planes, detail::pool_grain(op * g.kernel[0] * g.kernel[1] * g.kernel[2]), [&](index_t p0, index_t p1) {
+    for (index_t p = p0; p < p1; ++p) {
+      const T* xp = x + p * ip;
+      T* yp = y + p * op;
+      for (index_t a = 0; a < g.out[0]; ++a)
+        for (index_t b = 0; b < g.out[1]; ++b) {
+          T* yrow = yp + (a * g.out[1] + b) * OW;
+          std::fill_n(yrow, OW, -std::numeric_limits<T>::infinity());
+          for (index_t ka = 0; ka < g.kernel[0]; ++ka) {
+            const index_t ia = a * g.stride[0] - g.padding[0] + ka * g.dilation[0];
+            if (ia < 0 || ia >= g.in[0]) continue;
+            for (index_t kb = 0; kb < g.kernel[1]; ++kb) {
+              const index_t ib = b * g.stride[1] - g.padding[1] + kb * g.dilation[1];
+              if (ib < 0 || ib >= g.in[1]) continue;
+              const T* xrow = xp + (ia * g.in[1] + ib) * IW;
+              for (index_t kc = 0; kc < g.kernel[2]; ++kc) {
+                const index_t off = kc * g.dilation[2] - g.padding[2];  // input column = c * sw + off
+                // Outputs whose input column lies inside the row: c_lo <= c < c_hi.
+                const index_t c_lo = off >= 0 ? 0 : (-off + g.stride[2] - 1) / g.stride[2];
+                const index_t c_hi = std::min(OW, IW - off > 0 ? (IW - off + g.stride[2] - 1) / g.stride[2] : 0);
+                for (index_t c = c_lo; c < c_hi; ++c) {
+                  const T v = xrow[c * g.stride[2] + off];
+                  yrow[c] = (v > yrow[c] || v != v) ? v : yrow[c];  // a NaN wins and stays
+                }
+              }
+            }
+          }
+        }
+    }
+  });
+}
+
+/// y [planes, out] = max over each dilated window of x [planes, in]; argmax (may be null)
+/// gets the flat in-plane index of each maximum (for max_pool_backward). A NaN in a window
+/// is its maximum, as in torch.
 template <class T>
 void max_pool_forward(const PoolGeometry& g, const T* x, T* y, index_t* argmax) {
+  if (!argmax) {
+    max_pool_values(g, x, y);
+    return;
+  }
   const index_t ip = g.in_plane(), op = g.out_plane();
   auto start = [&](int d, index_t o) {
     index_t i = o * g.stride[d] - g.padding[d];

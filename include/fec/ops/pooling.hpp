@@ -103,6 +103,10 @@ template <std::size_t D, std::floating_point T>
 Var<T> max_pool_op(const Var<T>& x, const MaxPoolFuncOptions<D>& p, const char* call, std::vector<index_t>* indices = nullptr) {
   const kernels::PoolGeometry g = pool_geometry<D>(x.shape(), p.kernel, p.stride, p.padding, p.dilation, p.ceil_mode, call);
   Tensor<T> y = Tensor<T>::empty(pool_output_shape<D>(x.shape(), g));
+  if (!indices && !(autograd::is_grad_enabled() && x.requires_grad())) {  // nothing will read the argmax
+    kernels::max_pool_forward<T>(g, x.value().data(), y.data(), nullptr);
+    return Var<T>(std::move(y));
+  }
   auto argmax = std::make_shared<std::vector<index_t>>(static_cast<std::size_t>(y.numel()));
   kernels::max_pool_forward(g, x.value().data(), y.data(), argmax->data());
   if (indices) *indices = *argmax;
