@@ -1,8 +1,8 @@
 // fec/kernels/gemm_simd.hpp: fec's own single-precision GEMM for x86-64, AVX-512 and AVX2+FMA
 // micro-kernels chosen at run time, for gemm() (gemm.hpp) to call on float products.
 //
-// Why: Eigen's GEBP kernel reached 61-66% of this machine's FMA peak at 256-1024, OpenBLAS's
-// 86% (benchmarks/README.md, fec_core_bench). And a consumer who builds without -march gets
+// Why: Eigen's GEBP kernel reached 61-67% of this machine's FMA peak at 256-1024, OpenBLAS's
+// 87-91%; these kernels reach 91-93% (benchmarks/README.md, the issue 15 section). And a consumer who builds without -march gets
 // Eigen's SSE kernel; these kernels are compiled with __attribute__((target)) whatever the
 // consumer's flags, and picked by a CPU check (gemm_isa()), with gemm.hpp's Eigen path as the
 // portable fallback.
