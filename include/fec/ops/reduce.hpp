@@ -138,6 +138,10 @@ Var<T> logsumexp(const Var<T>& x, index_t dim, bool keepdim = false) {
                [&](index_t lo, index_t hi) {
     for (index_t o = lo; o < hi; ++o)
       for (index_t i = 0; i < v.inner; ++i) {
+        if (v.n == 0) {  // an empty dimension; x's data may be null, so no pointer into it
+          po[o * v.inner + i] = -std::numeric_limits<T>::infinity();
+          continue;
+        }
         const T* src = px + o * v.n * v.inner + i;
         T m = -std::numeric_limits<T>::infinity();
         bool nan = false;
