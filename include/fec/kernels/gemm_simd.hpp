@@ -279,8 +279,7 @@ void run_kernel(index_t kc, const float* pa, const float* pb, float* c, index_t 
 }
 
 /// Multiply-adds each thread must get before a product uses more than one: entering a
-/// parallel region costs a few microseconds (3 us measured on this project's 2-core VM),
-/// and 2^21 multiply-adds take a core about 10 us.
+/// parallel region costs microseconds, about what a core spends on 2^20 multiply-adds.
 inline constexpr double kMacsPerThread = double(1 << 21);
 
 /// Floats of op(A) [m, k] packed whole for `Isa` (pack_a_whole).
