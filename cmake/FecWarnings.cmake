@@ -17,9 +17,19 @@ elseif(MSVC)
   endif()
 endif()
 
-# FEC_NATIVE_ARCH: compile fec's own programs for this machine's CPU (AVX2/FMA/AVX-512),
-# as libtorch's kernels are (it dispatches at run time). The bench preset turns it on so
-# the side-by-side ratios compare like with like; tests stay generic.
+# FEC_NATIVE_ARCH: compile fec's own programs (tests, examples, benchmarks) for this machine's
+# CPU (AVX2/FMA/AVX-512), as libtorch's kernels are (it dispatches at run time). The release
+# and bench presets turn it on; a consumer's build of fec::fec never gets it from here (its
+# GEMM picks its kernel at run time either way).
 if(FEC_NATIVE_ARCH AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  add_compile_options(-march=native)
+  # -ffp-contract=off: with FMA available GCC would otherwise fuse a * b + c in C++ wherever it
+  # likes, so the same expression could round differently in two places (the test
+  # Kernels.ZipAndBroadcastToAgainstIndexLoops caught it); explicit FMAs (the GEMM kernels,
+  # Eigen's packets) are kept.
+  add_compile_options(-march=native -ffp-contract=off)
+  # GCC 12 reports Eigen's AVX-512 transposes (its own headers' `__m512 __Y = __Y;`) as
+  # maybe-uninitialized once inlined; the dev preset (no -march) keeps the warning as an error.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    add_compile_options(-Wno-maybe-uninitialized)
+  endif()
 endif()

@@ -3,6 +3,9 @@
 //   Conv2dForward/Conv2dTrain:  every distinct ResNet-18 convolution at a 224x224 frame, batch 1
 //                               (the 7x7 stem, the seven 3x3 shapes, the three 1x1 downsamplers);
 //                               Train = forward + backward to input and weight, no bias.
+//   Conv2dModuleForward:        the same forwards through the module (fec nn::Conv2d, torch
+//                               nn::Conv2d, no bias) in inference: fec keeps its packed weights
+//                               across calls (kernels::PackedLhsCache), as a ResNet encoder does.
 //   Conv3dForward/Conv3dTrain:  the video U-Net's (1,3,3) and (3,1,1) convolutions at each
 //                               level of a 16-frame 16x16 latent (widths 16, 32, 64), batch 1
 //                               forward, batch 4 train (the diffusion training batch).
@@ -17,6 +20,7 @@
 #include <array>
 
 #include "fec/core.hpp"
+#include "fec/nn/conv.hpp"
 #include "fec/ops/attention.hpp"
 #include "fec/ops/conv.hpp"
 #include "fec/ops/norm.hpp"
@@ -62,6 +66,17 @@ void BM_Conv2dForward_Fec(benchmark::State& state) {
   set_flops(state, c.flops());
 }
 BENCHMARK(BM_Conv2dForward_Fec)->Apply(resnet18_convs)->MeasureProcessCPUTime()->Unit(benchmark::kMicrosecond);
+
+void BM_Conv2dModuleForward_Fec(benchmark::State& state) {
+  const Conv2dShape c(state);
+  fec::Generator g(0);
+  const fec::Var<float> x(fec::randn<float>({1, c.cin, c.hw, c.hw}, g));
+  const fec::nn::Conv2d<float> conv({.in = c.cin, .out = c.cout, .kernel = c.k, .stride = c.s, .padding = c.pad, .bias = false}, g);
+  fec::NoGradGuard ng;
+  for (auto _ : state) benchmark::DoNotOptimize(conv(x).value().data());
+  set_flops(state, c.flops());
+}
+BENCHMARK(BM_Conv2dModuleForward_Fec)->Apply(resnet18_convs)->MeasureProcessCPUTime()->Unit(benchmark::kMicrosecond);
 
 void BM_Conv2dTrain_Fec(benchmark::State& state) {
   const Conv2dShape c(state);
@@ -187,6 +202,17 @@ void BM_Conv2dForward_Torch(benchmark::State& state) {
   set_flops(state, c.flops());
 }
 BENCHMARK(BM_Conv2dForward_Torch)->Apply(resnet18_convs)->MeasureProcessCPUTime()->Unit(benchmark::kMicrosecond);
+
+void BM_Conv2dModuleForward_Torch(benchmark::State& state) {
+  const Conv2dShape c(state);
+  torch::manual_seed(0);
+  const auto x = torch::randn({1, c.cin, c.hw, c.hw});
+  torch::nn::Conv2d conv(torch::nn::Conv2dOptions(c.cin, c.cout, c.k).stride(c.s).padding(c.pad).bias(false));
+  torch::NoGradGuard ng;
+  for (auto _ : state) benchmark::DoNotOptimize(conv->forward(x).data_ptr());
+  set_flops(state, c.flops());
+}
+BENCHMARK(BM_Conv2dModuleForward_Torch)->Apply(resnet18_convs)->MeasureProcessCPUTime()->Unit(benchmark::kMicrosecond);
 
 void BM_Conv2dTrain_Torch(benchmark::State& state) {
   const Conv2dShape c(state);

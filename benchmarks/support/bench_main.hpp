@@ -22,6 +22,7 @@
 #include <string>
 
 #include "fec/core/parallel.hpp"
+#include "fec/kernels/gemm_simd.hpp"
 #include "support/machine.hpp"
 
 #if defined(FEC_BENCH_HAVE_TORCH)
@@ -118,6 +119,8 @@ inline int run_main(int argc, char** argv) {
   const double peak_one = fma_peak_gflops(1);
   const double peak_all = threads == 1 ? peak_one : fma_peak_gflops(threads);
   print_machine_header(threads, peak_one, peak_all);
+  std::printf("fec GEMM:   %s kernel (kernels::gemm_isa(), chosen at run time)\n",
+              fec::kernels::to_string(fec::kernels::gemm_isa()));
 #if defined(FEC_BENCH_HAVE_TORCH)
   std::printf("libtorch:   %d.%d.%d, intra-op threads %d\n", TORCH_VERSION_MAJOR, TORCH_VERSION_MINOR,
               TORCH_VERSION_PATCH, torch::get_num_threads());

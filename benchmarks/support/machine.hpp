@@ -10,7 +10,8 @@
 
 #include <dlfcn.h>
 
-#if defined(__AVX512F__) || defined(__FMA__)
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define FEC_BENCH_X86_PROBE 1  // the probe's loops are compiled for AVX-512 and AVX2 whatever the flags
 #include <immintrin.h>
 #endif
 
@@ -29,20 +30,20 @@
 
 namespace fec::bench {
 
-/// The widest FMA the build compiled in, with the lanes per instruction.
+/// The widest FMA this CPU has, with the lanes per instruction. It does not depend on the
+/// build's flags (the loops below carry their own target attributes, as fec's GEMM kernels do),
+/// so the fraction-of-peak column means the same in a build without -march.
 struct FmaIsa {
   const char* name;
   int lanes;
 };
 
-inline constexpr FmaIsa compiled_fma_isa() {
-#if defined(__AVX512F__)
-  return {"AVX-512 FMA", 16};
-#elif defined(__FMA__) && defined(__AVX__)
-  return {"AVX2 FMA", 8};
-#else
-  return {"scalar fma (no FMA instructions compiled in)", 1};
+inline FmaIsa machine_fma_isa() {
+#if defined(FEC_BENCH_X86_PROBE)
+  if (__builtin_cpu_supports("avx512f")) return {"AVX-512 FMA", 16};
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return {"AVX2 FMA", 8};
 #endif
+  return {"scalar fma", 1};
 }
 
 namespace detail {
@@ -51,10 +52,10 @@ namespace detail {
 // ports (2) of every x86 core we know, so the loop is bound by FMA throughput, not latency.
 inline constexpr int kChains = 12;
 
-// Runs `rounds` x kChains FMAs of the widest vector and returns the flops done. The result is
-// folded into `sink` so the compiler cannot drop the loop.
-inline double fma_loop(long rounds, float* sink) {
-#if defined(__AVX512F__)
+// Each loop runs `rounds` x kChains FMAs and folds the result into `sink` so the compiler
+// cannot drop it.
+#if defined(FEC_BENCH_X86_PROBE)
+__attribute__((target("avx512f"))) inline void fma_loop_avx512(long rounds, float* sink) {
   __m512 acc[kChains];
   for (int j = 0; j < kChains; ++j) acc[j] = _mm512_set1_ps(0.001f * static_cast<float>(j));
   const __m512 m = _mm512_set1_ps(0.999999f), a = _mm512_set1_ps(1e-7f);
@@ -62,8 +63,12 @@ inline double fma_loop(long rounds, float* sink) {
     for (int j = 0; j < kChains; ++j) acc[j] = _mm512_fmadd_ps(acc[j], m, a);
   __m512 s = acc[0];
   for (int j = 1; j < kChains; ++j) s = _mm512_add_ps(s, acc[j]);
-  *sink += _mm512_reduce_add_ps(s);
-#elif defined(__FMA__) && defined(__AVX__)
+  alignas(64) float lanes[16];
+  _mm512_store_ps(lanes, s);
+  for (float v : lanes) *sink += v;
+}
+
+__attribute__((target("avx2,fma"))) inline void fma_loop_avx2(long rounds, float* sink) {
   __m256 acc[kChains];
   for (int j = 0; j < kChains; ++j) acc[j] = _mm256_set1_ps(0.001f * static_cast<float>(j));
   const __m256 m = _mm256_set1_ps(0.999999f), a = _mm256_set1_ps(1e-7f);
@@ -74,14 +79,28 @@ inline double fma_loop(long rounds, float* sink) {
   alignas(32) float lanes[8];
   _mm256_store_ps(lanes, s);
   for (float v : lanes) *sink += v;
-#else
+}
+#endif
+
+inline void fma_loop_scalar(long rounds, float* sink) {
   float acc[kChains];
   for (int j = 0; j < kChains; ++j) acc[j] = 0.001f * static_cast<float>(j);
   for (long r = 0; r < rounds; ++r)
     for (int j = 0; j < kChains; ++j) acc[j] = std::fma(acc[j], 0.999999f, 1e-7f);
   for (float v : acc) *sink += v;
+}
+
+// Runs the loop of machine_fma_isa() and returns the flops done.
+inline double fma_loop(long rounds, float* sink) {
+  const FmaIsa isa = machine_fma_isa();
+#if defined(FEC_BENCH_X86_PROBE)
+  if (isa.lanes == 16) fma_loop_avx512(rounds, sink);
+  else if (isa.lanes == 8) fma_loop_avx2(rounds, sink);
+  else fma_loop_scalar(rounds, sink);
+#else
+  fma_loop_scalar(rounds, sink);
 #endif
-  return 2.0 * compiled_fma_isa().lanes * kChains * static_cast<double>(rounds);
+  return 2.0 * isa.lanes * kChains * static_cast<double>(rounds);
 }
 
 }  // namespace detail
@@ -163,7 +182,7 @@ inline std::string onednn_summary() {
 /// Prints the header every benchmark program starts with. `peak_one` and `peak_all` are
 /// fma_peak_gflops(1) and fma_peak_gflops(threads).
 inline void print_machine_header(int threads, double peak_one, double peak_all) {
-  const FmaIsa isa = compiled_fma_isa();
+  const FmaIsa isa = machine_fma_isa();
   std::printf("machine:    %s, %u hardware threads\n", cpu_model().c_str(), std::thread::hardware_concurrency());
   std::printf("fec build:  %s\n", FEC_BENCH_BUILD_FLAGS);
   std::printf("threads:    %d per library (FEC_BENCH_THREADS; fec, libtorch intra-op, OpenBLAS)\n", threads);

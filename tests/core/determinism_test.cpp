@@ -233,4 +233,73 @@ TEST(Determinism, ConvGradientsAreBitwiseEqualAcrossThreadCounts) {
   fec::set_conv_workspace_limit(before);
 }
 
+// The copies and scatters of slice, index_select and concat, sum_to (every broadcast's
+// backward) and the softmax backward split across threads: the values and gradients of a
+// graph through them do not depend on the thread count.
+TEST(Determinism, LayoutOpsSumToAndSoftmaxBackwardIndependentOfThreadCount) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
+  auto compute = [] {
+    fec::Generator g(21);
+    // Sizes chosen so that each op splits across two threads (the grains of layout.hpp,
+    // elementwise.hpp's sum_to and softmax.hpp).
+    Var<float> x = fec::param(fec::randn<float>({16, 40, 600}, g));
+    Var<float> col = fec::param(fec::randn<float>({40, 1}, g));   // sum_to over rows and columns
+    Var<float> row = fec::param(fec::randn<float>({600}, g));     // sum_to over leading dims (a bias)
+    Var<float> lone = fec::param(fec::randn<float>({16, 1, 1}, g));
+    const Var<float> y = x * col + row + lone;
+    std::vector<fec::index_t> picks;
+    for (fec::index_t i = 0; i < 80; ++i) picks.push_back((i * 37) % 40);  // repeats accumulate
+    const Var<float> parts[] = {fec::slice(y, 1, 3, 37, 2), fec::index_select(y, 1, picks),
+                                fec::concat({y, x}, 2), fec::concat({y, x, y}, 0),
+                                fec::softmax(y, 1), fec::log_softmax(y, 2)};
+    Var<float> loss = fec::Var<float>(Tensor<float>::scalar(0));
+    std::vector<Tensor<float>> out;
+    for (const Var<float>& p : parts) {
+      const Var<float> w(fec::randn<float>(p.shape(), g));
+      loss = loss + fec::sum(p * w);
+      out.push_back(p.value());
+    }
+    loss.backward();
+    out.push_back(loss.value());
+    for (const Var<float>* v : {&x, &col, &row, &lone}) out.push_back(v->grad());
+    return out;
+  };
+  EXPECT_TRUE(all_bitwise_equal(with_threads(1, compute), with_threads(2, compute)));
+}
+
+// sum_to split across threads (kept rows, and columns for a bias) against a double reference,
+// at shapes that take each of its paths.
+TEST(Determinism, SumToMatchesADoubleReferenceOnEveryPath) {
+  FEC_SKIP_WITHOUT_TWO_THREADS();
+  fec::Generator gen(5);
+  const std::vector<std::pair<fec::Shape, fec::Shape>> cases = {
+      {{300, 700}, {700}}, {{300, 700}, {300, 1}}, {{4, 3, 5, 7}, {4, 1, 5, 1}},
+      {{8, 60, 90}, {1, 60, 1}}, {{8, 60, 90}, {8, 1, 90}}, {{2, 3}, {1}}, {{5000}, {1}}};
+  for (const auto& [from, to] : cases) {
+    const Tensor<float> g = fec::randn<float>(from, gen);
+    const Tensor<float> got = with_threads(2, [&] { return fec::kernels::sum_to(g, to); });
+    ASSERT_EQ(got.shape(), to);
+    std::vector<double> want(static_cast<std::size_t>(got.numel()), 0.0);
+    const fec::Shape to_full = [&] {  // `to` left-padded with ones to g's rank
+      fec::Shape s(from.size() - to.size(), 1);
+      s.insert(s.end(), to.begin(), to.end());
+      return s;
+    }();
+    for (fec::index_t k = 0; k < g.numel(); ++k) {
+      fec::index_t rem = k, o = 0, stride = 1;
+      for (fec::index_t d = static_cast<fec::index_t>(from.size()) - 1; d >= 0; --d) {
+        const fec::index_t i = rem % from[d];
+        rem /= from[d];
+        if (to_full[d] != 1) o += i * stride;
+        stride *= to_full[d];
+      }
+      want[static_cast<std::size_t>(o)] += g[k];
+    }
+    for (fec::index_t k = 0; k < got.numel(); ++k)
+      EXPECT_NEAR(got[k], want[static_cast<std::size_t>(k)], 1e-4 * (1 + std::abs(want[static_cast<std::size_t>(k)])))
+          << fec::to_string(from) << " -> " << fec::to_string(to) << " at " << k;
+    EXPECT_TRUE(fec::bitwise_equal(got, with_threads(1, [&] { return fec::kernels::sum_to(g, to); })));
+  }
+}
+
 }  // namespace FEC_TEST_UNIT

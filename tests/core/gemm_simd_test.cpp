@@ -136,6 +136,35 @@ TEST(SimdGemm, ThreadCountDoesNotChangeTheBits) {
   }
 }
 
+// C of one row block (m <= 144) with B not transposed reads B's full strips in place; stacking
+// A on itself makes two row blocks, which pack every strip. Each row of C is summed in the
+// same order either way, so the first m rows agree bitwise, on one thread and on two (the
+// partial last strip is packed by one thread and read by another).
+TEST(SimdGemm, BReadInPlaceGivesThePackedPathsBits) {
+  const int threads = fec::num_threads();
+  for (k::GemmIsa isa : simd_isas())
+    for (const auto& [m, n, kk] : std::vector<std::array<index_t, 3>>{{100, 600, 300}, {64, 64, 64}, {13, 40, 7}})
+      for (int t : {1, 2}) {
+        SCOPED_TRACE(std::string(k::to_string(isa)) + " " + std::to_string(m) + "x" + std::to_string(n) + "x" +
+                     std::to_string(kk) + " threads " + std::to_string(t));
+        const Operands o = make_operands(m, n, kk, false, false, 17);
+        Tensor<float> stacked = Tensor<float>::empty({2 * m, o.lda});
+        for (index_t r = 0; r < 2 * m; ++r)
+          for (index_t q = 0; q < o.lda; ++q) stacked.data()[r * o.lda + q] = o.a.data()[(r % m) * o.lda + q];
+        Tensor<float> in_place = o.c.clone(), packed = Tensor<float>::zeros({2 * m, o.ldc});
+        fec::set_num_threads(t);
+        k::detail::simd_sgemm(isa, false, false, m, n, kk, 1.0f, o.a.data(), o.lda, o.b.data(), o.ldb, 0.0f,
+                              in_place.data(), o.ldc);
+        k::detail::simd_sgemm(isa, false, false, 2 * m, n, kk, 1.0f, stacked.data(), o.lda, o.b.data(), o.ldb, 0.0f,
+                              packed.data(), o.ldc);
+        fec::set_num_threads(threads);
+        index_t differ = 0;
+        for (index_t i = 0; i < m; ++i)
+          for (index_t j = 0; j < n; ++j) differ += in_place.data()[i * o.ldc + j] != packed.data()[i * o.ldc + j];
+        EXPECT_EQ(differ, 0);
+      }
+}
+
 TEST(SimdGemm, GemmRunsTheBestKernelAndTheCapHolds) {
   const Operands o = make_operands(64, 48, 40, false, false, 3);
   const auto run = [&] {

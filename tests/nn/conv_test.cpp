@@ -527,6 +527,42 @@ TEST(ConvNoGrad, RecordsNothing) {
   EXPECT_TRUE(y.is_leaf());
 }
 
+// Inference keeps the module's packed weights (kernels::PackedLhsCache): the same bits as a
+// call that packs them itself, one packed copy across calls, and a weight change (an optimizer
+// step, load_state_dict, any write bumps the storage version) is followed, never a stale copy.
+TEST(ConvNoGrad, KeepsThePackedWeightsAndFollowsTheirChanges) {
+  Generator g(12);
+  nn::Conv2d<float> c({.in = 8, .out = 16, .kernel = 3, .padding = 1}, g);
+  const Var<float> x(fec::randn<float>({2, 8, 12, 12}, g));
+  const auto packs = [] { return fec::kernels::gemm_isa() != fec::kernels::GemmIsa::portable; };
+  const Tensor<float> trained = c(x).value();  // the weight needs a gradient: packed per call, not kept
+  EXPECT_EQ(c.packed_weight_bytes(), 0u);
+  Tensor<float> first, again;
+  {
+    fec::NoGradGuard ng;
+    first = c(x).value();
+    const std::size_t kept = c.packed_weight_bytes();
+    EXPECT_EQ(kept > 0, packs());
+    again = c(x).value();
+    EXPECT_EQ(c.packed_weight_bytes(), kept);
+  }
+  EXPECT_TRUE(fec::bitwise_equal(first, trained));
+  EXPECT_TRUE(fec::bitwise_equal(again, trained));
+  // Change the weights in place: the next inference call must use the new ones.
+  c.weight().mutable_value()[5] += 0.5f;
+  const Tensor<float> changed_trained = c(x).value();
+  EXPECT_FALSE(fec::bitwise_equal(changed_trained, trained));
+  {
+    fec::NoGradGuard ng;
+    EXPECT_TRUE(fec::bitwise_equal(c(x).value(), changed_trained));
+  }
+  // A frozen module (no gradient for its weight) keeps them with grad mode on too.
+  nn::Conv2d<float> frozen = c;
+  for (auto& p : nn::parameters<float>(frozen)) p.set_requires_grad(false);
+  EXPECT_TRUE(fec::bitwise_equal(frozen(x).value(), changed_trained));
+  EXPECT_EQ(frozen.packed_weight_bytes() > 0, packs());
+}
+
 // ---- errors ---------------------------------------------------------------------------
 
 using fec::testing::expect_error;

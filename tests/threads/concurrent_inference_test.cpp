@@ -1,9 +1,11 @@
 // tests/threads/concurrent_inference_test.cpp: several threads run inference on one const
 // model at once and every thread gets exactly the single-threaded result. The models: a
 // FutureConditioner over ResNet-18 (eval mode, BatchNorm on running statistics) and the tiny
-// video U-Net with its text encoder. Forward passes read parameters only, the graph each call
-// builds is its own, and the grad mode is per thread; the ThreadSanitizer build (tsan preset)
-// runs this test to show that no two of them touch shared state unsynchronised.
+// video U-Net with its text encoder. Forward passes read parameters only (the one shared
+// thing they write is a conv module's packed weights under NoGrad, kernels::PackedLhsCache,
+// behind its mutex), the graph each call builds is its own, and the grad mode is per thread;
+// the ThreadSanitizer build (tsan preset) runs this test to show that no two of them touch
+// shared state unsynchronised.
 #include <gtest/gtest.h>
 
 #include <string>

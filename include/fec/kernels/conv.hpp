@@ -23,6 +23,8 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <cstdint>
+#include <memory>
 #include <optional>
 #include <vector>
 
@@ -99,9 +101,11 @@ index_t rows_per_block(const ConvGeometry& g) {
 }
 
 /// y [N, C_out, OD, OH, OW] = conv(x [N, C_in, D, H, W], w [C_out, C_in/groups, kd, kh, kw]) + bias.
-/// bias may be null.
+/// bias may be null. With `weight_cache` (float, one group), the packed weights come from it,
+/// keyed by `w_version` (the weight storage's version): packed once across calls, same bits.
 template <std::floating_point T>
-void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, T* y) {
+void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, T* y,
+                  const PackedLhsCache* weight_cache = nullptr, std::uint64_t w_version = 0) {
   const index_t P = g.out_plane(), K = g.group_k(), cog = g.out_channels / g.groups, OW = g.out[2];
   const index_t xs = g.in_channels * g.in_plane(), ys = g.out_channels * P;
   const index_t R = output_rows(g), rb = rows_per_block<T>(g);
@@ -110,7 +114,14 @@ void conv_forward(const ConvGeometry& g, const T* x, const T* w, const T* bias, 
   // sample); packed once for all of them when there are several (one product packs them as
   // it goes, which keeps the packed copy in cache).
   std::optional<GemmLhs<T>> weights;
-  if (g.groups == 1 && g.batch * ((R + rb - 1) / rb) > 1) weights.emplace(false, cog, K, w, K);
+  std::shared_ptr<const PackedLhs> cached;
+  if constexpr (std::is_same_v<T, float>)
+    if (weight_cache && g.groups == 1) cached = weight_cache->get(false, cog, K, w, K, w_version);
+  if (cached) {
+    if constexpr (std::is_same_v<T, float>) weights.emplace(*cached);
+  } else if (g.groups == 1 && g.batch * ((R + rb - 1) / rb) > 1) {
+    weights.emplace(false, cog, K, w, K);
+  }
   detail::for_each_batch_chunk(g.batch, detail::batch_chunks(g.batch), [&](index_t, index_t n0, index_t n1) {
     // The column block lives in this thread's scratch: reused across calls, no race for cached buffers.
     T* ws = direct ? nullptr

@@ -114,8 +114,30 @@ Tensor<T> zip(const Tensor<T>& a, const Tensor<T>& b, F f, const char* call) {
   return out;
 }
 
+/// The sum of x[0, n) (times y[0, n) element-wise when y is given) in a fixed order that
+/// vectorizes: 16 running partial sums (lane j adds elements j, j + 16, ...), added in lane
+/// order, then the tail. The order is the source's, so the bits do not depend on the ISA.
+template <std::floating_point T>
+T lane_sum(const T* x, index_t n, const T* y = nullptr) {
+  constexpr index_t kLanes = 16;
+  T acc[kLanes] = {};
+  index_t i = 0;
+  if (y)
+    for (; i + kLanes <= n; i += kLanes)
+      for (index_t j = 0; j < kLanes; ++j) acc[j] += x[i + j] * y[i + j];
+  else
+    for (; i + kLanes <= n; i += kLanes)
+      for (index_t j = 0; j < kLanes; ++j) acc[j] += x[i + j];
+  T s = 0;
+  for (index_t j = 0; j < kLanes; ++j) s += acc[j];
+  for (; i < n; ++i) s += y ? x[i] * y[i] : x[i];
+  return s;
+}
+
 /// Sums `g` (of a broadcast shape) down to `shape`, the shape it was broadcast from.
-/// The summation order is fixed, so the result is independent of the thread count.
+/// Threads split the output (its kept rows, and columns when there are few rows); each output
+/// element adds its contributions in g's row order (a row's own elements summed by lane_sum),
+/// so the result is bitwise the same for any thread count.
 template <std::floating_point T>
 Tensor<T> sum_to(const Tensor<T>& g, const Shape& shape) {
   if (g.shape() == shape) return g;
@@ -123,31 +145,58 @@ Tensor<T> sum_to(const Tensor<T>& g, const Shape& shape) {
             "sum_to(): ", to_string(shape), " does not broadcast to ", to_string(g.shape()));
   Tensor<T> out = Tensor<T>::zeros(shape);
   if (g.numel() == 0) return out;
-  // Walk g with the target's broadcast strides; stride 0 dims accumulate.
+  // Walk g with the target's broadcast strides; stride 0 dims accumulate. The leading dims
+  // (all but the innermost run of n) are either kept (output stride != 0) or summed over.
   const auto loop = detail::make_broadcast_loop(g.shape(), shape, g.shape());
   const index_t rank = static_cast<index_t>(loop.shape.size());
   const index_t n = loop.shape.back();
   const index_t os = loop.strides[0].back();
-  index_t rows = 1;
-  for (index_t d = 0; d + 1 < rank; ++d) rows *= loop.shape[d];
+  Shape kept, kept_out, kept_g, summed, summed_g;  // sizes and strides (output, g)
+  index_t g_stride = n, kept_rows = 1, summed_rows = 1;
+  for (index_t d = rank - 2; d >= 0; --d) {
+    if (loop.strides[0][d] != 0) {
+      kept.insert(kept.begin(), loop.shape[d]);
+      kept_out.insert(kept_out.begin(), loop.strides[0][d]);
+      kept_g.insert(kept_g.begin(), g_stride);
+      kept_rows *= loop.shape[d];
+    } else {
+      summed.insert(summed.begin(), loop.shape[d]);
+      summed_g.insert(summed_g.begin(), g_stride);
+      summed_rows *= loop.shape[d];
+    }
+    g_stride *= loop.shape[d];
+  }
+  // Few kept rows (a bias gradient: one): split the columns too.
+  const index_t chunks = (os != 0 && kept_rows < 8) ? std::clamp<index_t>(n / 256, 1, 8) : 1;
+  const index_t chunk = (n + chunks - 1) / chunks;
   T* po = out.data();
   const T* pg = g.data();
-  for (index_t row = 0; row < rows; ++row) {
-    index_t rem = row, oo = 0;
-    for (index_t d = rank - 2; d >= 0; --d) {
-      oo += (rem % loop.shape[d]) * loop.strides[0][d];
-      rem /= loop.shape[d];
+  auto offset = [](index_t index, const Shape& sizes, const Shape& strides) {
+    index_t off = 0;
+    for (index_t d = static_cast<index_t>(sizes.size()) - 1; d >= 0; --d) {
+      off += (index % sizes[d]) * strides[d];
+      index /= sizes[d];
     }
-    const T* x = pg + row * n;
-    T* o = po + oo;
-    if (os == 0) {
-      T acc = 0;
-      for (index_t i = 0; i < n; ++i) acc += x[i];
-      *o += acc;
-    } else {
-      for (index_t i = 0; i < n; ++i) o[i * os] += x[i];
+    return off;
+  };
+  parallel_for(0, kept_rows * chunks, std::max<index_t>(1, 32768 / std::max<index_t>(summed_rows * chunk, 1)),
+               [&](index_t lo, index_t hi) {
+    for (index_t task = lo; task < hi; ++task) {
+      const index_t k = task / chunks, i0 = (task % chunks) * chunk, i1 = std::min(n, i0 + chunk);
+      T* o = po + offset(k, kept, kept_out);
+      const T* gk = pg + offset(k, kept, kept_g);
+      for (index_t r = 0; r < summed_rows; ++r) {
+        const T* x = gk + offset(r, summed, summed_g);
+        if (os == 0) {
+          *o += lane_sum(x, n);
+        } else if (os == 1) {  // contiguous: the loop vectorizes
+          for (index_t i = i0; i < i1; ++i) o[i] += x[i];
+        } else {
+          for (index_t i = i0; i < i1; ++i) o[i * os] += x[i];
+        }
+      }
     }
-  }
+  });
   return out;
 }
 

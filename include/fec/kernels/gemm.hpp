@@ -18,9 +18,13 @@
 #include <Eigen/Core>
 
 #include <algorithm>
+#include <cstdint>
 #include <cstdlib>
+#include <memory>
+#include <mutex>
 #include <new>
 #include <type_traits>
+#include <vector>
 
 #include "fec/core/allocator.hpp"
 #include "fec/core/error.hpp"
@@ -252,6 +256,90 @@ inline bool& gemm_lhs_alive() {
 }
 }  // namespace detail
 
+/// op(A) [m, k] packed for the SIMD float kernel, kept by a PackedLhsCache: what it was packed
+/// from (the matrix's address, its storage version, the layout) and the packed floats.
+struct PackedLhs {
+  GemmIsa isa = GemmIsa::portable;
+  bool trans_a = false;
+  index_t m = 0, k = 0, lda = 0;
+  const float* a = nullptr;
+  std::uint64_t version = 0;
+  std::vector<float> floats;
+};
+
+/// A float matrix that is the left operand of many products across calls (a convolution
+/// module's weights in inference), packed once and kept for as long as its address, storage
+/// version (Tensor::version(), unique across storages and bumped by every write) and layout,
+/// and the kernel gemm_isa() picks, stay the same; any change repacks. Thread-safe: threads
+/// that share a const module share one immutable packed copy. Copies share that copy too.
+/// get() returns null where there is no SIMD kernel (the caller then packs per call).
+class PackedLhsCache {
+ public:
+  PackedLhsCache() = default;
+  PackedLhsCache(const PackedLhsCache& other) : packed_(other.current()) {}
+  PackedLhsCache& operator=(const PackedLhsCache& other) {
+    if (this != &other) {
+      auto p = other.current();
+      const std::lock_guard<std::mutex> lock(mu_);
+      packed_ = std::move(p);
+    }
+    return *this;
+  }
+  // Moves (noexcept, so containers of modules move them) take the copy without locking: an
+  // object being moved from is not in use on another thread.
+  PackedLhsCache(PackedLhsCache&& other) noexcept : packed_(std::move(other.packed_)) {}
+  PackedLhsCache& operator=(PackedLhsCache&& other) noexcept {
+    if (this != &other) packed_ = std::move(other.packed_);
+    return *this;
+  }
+  ~PackedLhsCache() = default;
+
+  std::shared_ptr<const PackedLhs> get(bool trans_a, index_t m, index_t k, const float* a, index_t lda,
+                                       std::uint64_t version) const {
+#if defined(FEC_HAS_SIMD_GEMM)
+    const GemmIsa isa = gemm_isa();
+    if (isa == GemmIsa::portable || m < 2 || k < 1) return nullptr;
+    const std::lock_guard<std::mutex> lock(mu_);
+    if (packed_ && packed_->isa == isa && packed_->trans_a == trans_a && packed_->m == m && packed_->k == k &&
+        packed_->lda == lda && packed_->a == a && packed_->version == version)
+      return packed_;
+    auto p = std::make_shared<PackedLhs>();
+    *p = PackedLhs{isa, trans_a, m, k, lda, a, version, {}};
+    if (isa == GemmIsa::avx512) {
+      p->floats.resize(simd_gemm::packed_a_floats<GemmIsa::avx512>(m, k));
+      simd_gemm::pack_a_whole<GemmIsa::avx512>(trans_a, m, k, a, lda, p->floats.data());
+    } else {
+      p->floats.resize(simd_gemm::packed_a_floats<GemmIsa::avx2>(m, k));
+      simd_gemm::pack_a_whole<GemmIsa::avx2>(trans_a, m, k, a, lda, p->floats.data());
+    }
+    packed_ = std::move(p);
+    return packed_;
+#else
+    (void)trans_a, (void)m, (void)k, (void)a, (void)lda, (void)version;
+    return nullptr;
+#endif
+  }
+
+  /// Bytes of the packed copy held (0 when none).
+  std::size_t bytes() const {
+    const auto p = current();
+    return p ? p->floats.size() * sizeof(float) : 0;
+  }
+  /// Drops the packed copy (products already holding it keep theirs).
+  void clear() {
+    const std::lock_guard<std::mutex> lock(mu_);
+    packed_.reset();
+  }
+
+ private:
+  std::shared_ptr<const PackedLhs> current() const {
+    const std::lock_guard<std::mutex> lock(mu_);
+    return packed_;
+  }
+  mutable std::mutex mu_;
+  mutable std::shared_ptr<const PackedLhs> packed_;
+};
+
 /// The left operand op(A) [m, k] of several products gemm(trans_a, trans_b, m, n, k, ...) that
 /// differ in op(B) and C (a convolution's weights against each column block and sample). On
 /// the SIMD float path op(A) is packed once, here, into this thread's scratch, and product()
@@ -280,8 +368,14 @@ class GemmLhs {
     }
 #endif
   }
+  /// op(A) packed by a PackedLhsCache (float only): products read `packed`, which must
+  /// outlive this GemmLhs; this thread's packing slot stays free.
+  explicit GemmLhs(const PackedLhs& packed)
+    requires std::is_same_v<T, float>
+      : trans_a_(packed.trans_a), m_(packed.m), k_(packed.k), a_(packed.a), lda_(packed.lda), isa_(packed.isa),
+        packed_(packed.floats.data()), owns_slot_(false) {}
   ~GemmLhs() {
-    if (packed_) detail::gemm_lhs_alive() = false;
+    if (packed_ && owns_slot_) detail::gemm_lhs_alive() = false;
   }
   GemmLhs(const GemmLhs&) = delete;
   GemmLhs& operator=(const GemmLhs&) = delete;
@@ -314,6 +408,7 @@ class GemmLhs {
   index_t lda_;
   GemmIsa isa_ = GemmIsa::portable;
   const float* packed_ = nullptr;
+  bool owns_slot_ = true;  ///< packed into this thread's slot (the constructor from a matrix)
 };
 
 }  // namespace fec::kernels

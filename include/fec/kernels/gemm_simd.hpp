@@ -9,7 +9,8 @@
 //
 // Layout (BLIS's packing, with C row-major and the vectors along C's rows):
 //   both operands are packed once per call, in kKc-deep chunks of the depth: op(B) into strips
-//   of kNr columns, each k-major (kNr floats per k, zero-padded past n), shared by the threads;
+//   of kNr columns, each k-major (kNr floats per k, zero-padded past n), shared by the threads
+//   (when C is one row block and op(B) is B, B's full strips are read in place instead);
 //   op(A) into panels of kMr rows, each k-major, by the thread whose tasks read them, a row
 //   block and a depth chunk at a time just before use (a short last panel runs a kernel
 //   compiled for its row count, so no padding rows are computed);
@@ -184,10 +185,12 @@ __attribute__((target("avx2,fma"))) inline void merge_avx2(float* dst, __m256 ac
 
 /// AVX-512 micro-kernel: C[0..R, 0..nr) merged with alpha * sum_p pa[p][i] pb[p][j], for R <= 12
 /// rows (the panel's valid ones: a short panel computes no padding rows) and nr <= 32
-/// columns. pa: kc x 12 floats, pb: kc x 32 floats.
+/// columns. pa: kc x 12 floats; pb: kc rows of 32 readable floats, ldpb apart (32 for a packed
+/// strip, ldb when the kernel reads a full strip of B in place).
 template <int R>
-__attribute__((target("avx512f"))) void kernel_avx512(index_t kc, const float* pa, const float* pb, float* c,
-                                                      index_t ldc, index_t nr, float alpha, Merge merge, float beta) {
+__attribute__((target("avx512f"))) void kernel_avx512(index_t kc, const float* pa, const float* pb, index_t ldpb,
+                                                      float* c, index_t ldc, index_t nr, float alpha, Merge merge,
+                                                      float beta) {
   __m512 acc[R][2];
 #pragma GCC unroll 12
   for (int i = 0; i < R; ++i) {
@@ -195,7 +198,7 @@ __attribute__((target("avx512f"))) void kernel_avx512(index_t kc, const float* p
     acc[i][1] = _mm512_setzero_ps();
   }
   for (index_t p = 0; p < kc; ++p) {
-    const __m512 b0 = _mm512_loadu_ps(pb + p * 32), b1 = _mm512_loadu_ps(pb + p * 32 + 16);
+    const __m512 b0 = _mm512_loadu_ps(pb + p * ldpb), b1 = _mm512_loadu_ps(pb + p * ldpb + 16);
     const float* ap = pa + p * 12;
 #pragma GCC unroll 12
     for (int i = 0; i < R; ++i) {
@@ -215,10 +218,11 @@ __attribute__((target("avx512f"))) void kernel_avx512(index_t kc, const float* p
 }
 
 /// AVX2 + FMA micro-kernel: the same for R <= 6 rows and nr <= 16 columns; pa: kc x 6, pb:
-/// kc x 16 floats.
+/// kc rows of 16 floats, ldpb apart.
 template <int R>
-__attribute__((target("avx2,fma"))) void kernel_avx2(index_t kc, const float* pa, const float* pb, float* c,
-                                                     index_t ldc, index_t nr, float alpha, Merge merge, float beta) {
+__attribute__((target("avx2,fma"))) void kernel_avx2(index_t kc, const float* pa, const float* pb, index_t ldpb,
+                                                     float* c, index_t ldc, index_t nr, float alpha, Merge merge,
+                                                     float beta) {
   __m256 acc[R][2];
 #pragma GCC unroll 6
   for (int i = 0; i < R; ++i) {
@@ -226,7 +230,7 @@ __attribute__((target("avx2,fma"))) void kernel_avx2(index_t kc, const float* pa
     acc[i][1] = _mm256_setzero_ps();
   }
   for (index_t p = 0; p < kc; ++p) {
-    const __m256 b0 = _mm256_loadu_ps(pb + p * 16), b1 = _mm256_loadu_ps(pb + p * 16 + 8);
+    const __m256 b0 = _mm256_loadu_ps(pb + p * ldpb), b1 = _mm256_loadu_ps(pb + p * ldpb + 8);
     const float* ap = pa + p * 6;
 #pragma GCC unroll 6
     for (int i = 0; i < R; ++i) {
@@ -249,31 +253,31 @@ __attribute__((target("avx2,fma"))) void kernel_avx2(index_t kc, const float* pa
 
 /// The micro-kernel for a panel's mr valid rows.
 template <GemmIsa Isa>
-void run_kernel(index_t kc, const float* pa, const float* pb, float* c, index_t ldc, index_t mr, index_t nr,
-                float alpha, Merge merge, float beta) {
+void run_kernel(index_t kc, const float* pa, const float* pb, index_t ldpb, float* c, index_t ldc, index_t mr,
+                index_t nr, float alpha, Merge merge, float beta) {
   if constexpr (Isa == GemmIsa::avx512) {
     switch (mr) {
-      case 12: kernel_avx512<12>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 11: kernel_avx512<11>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 10: kernel_avx512<10>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 9: kernel_avx512<9>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 8: kernel_avx512<8>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 7: kernel_avx512<7>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 6: kernel_avx512<6>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 5: kernel_avx512<5>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 4: kernel_avx512<4>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 3: kernel_avx512<3>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 2: kernel_avx512<2>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      default: kernel_avx512<1>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
+      case 12: kernel_avx512<12>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 11: kernel_avx512<11>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 10: kernel_avx512<10>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 9: kernel_avx512<9>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 8: kernel_avx512<8>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 7: kernel_avx512<7>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 6: kernel_avx512<6>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 5: kernel_avx512<5>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 4: kernel_avx512<4>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 3: kernel_avx512<3>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 2: kernel_avx512<2>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      default: kernel_avx512<1>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
     }
   } else {
     switch (mr) {
-      case 6: kernel_avx2<6>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 5: kernel_avx2<5>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 4: kernel_avx2<4>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 3: kernel_avx2<3>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      case 2: kernel_avx2<2>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
-      default: kernel_avx2<1>(kc, pa, pb, c, ldc, nr, alpha, merge, beta); break;
+      case 6: kernel_avx2<6>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 5: kernel_avx2<5>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 4: kernel_avx2<4>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 3: kernel_avx2<3>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      case 2: kernel_avx2<2>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
+      default: kernel_avx2<1>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
     }
   }
 }
@@ -281,6 +285,10 @@ void run_kernel(index_t kc, const float* pa, const float* pb, float* c, index_t 
 /// Multiply-adds each thread must get before a product uses more than one: entering a
 /// parallel region costs microseconds, about what a core spends on 2^20 multiply-adds.
 inline constexpr double kMacsPerThread = double(1 << 21);
+
+/// The most floats a depth chunk of op(B) may span (kKc rows, ldb apart) for its strips to be
+/// read in place: a wider span's rows spread over too many pages for the kernel's strided reads.
+inline constexpr double kInPlaceSpan = double(1 << 18);
 
 /// Floats of op(A) [m, k] packed whole for `Isa` (pack_a_whole).
 template <GemmIsa Isa>
@@ -327,6 +335,13 @@ void gemm_direct(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, fl
   // own tasks (below).
   float* packed_b = fec::detail::thread_scratch<float>(fec::detail::ScratchSlot::gemm_shared_lhs,
                                                        static_cast<std::size_t>(k * strips * kNr));
+  // With one row block, each strip is read by the block's panels one after another, once per
+  // depth chunk; a non-transposed op(B)'s full strips are then read in place (kNr floats a
+  // row, ldb apart) rather than packed, which at small sizes costs a good part of the product.
+  // The partial last strip is still packed. Same values read, so the same bits.
+  const bool b_in_place = !trans_b && row_blocks == 1 && double(std::min(k, kKc)) * double(ldb) <= kInPlaceSpan;
+  const auto strip_in_place = [&](index_t s) { return b_in_place && (s + 1) * kNr <= n; };
+  const bool packs_b = !b_in_place || n % kNr != 0;
   const Merge first = beta == 0.0f ? Merge::overwrite : beta == 1.0f ? Merge::add : Merge::scale;
   const double macs = double(m) * double(n) * double(k);
   const int threads = static_cast<int>(
@@ -336,10 +351,11 @@ void gemm_direct(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, fl
     const index_t b_items = chunks * strips;
     for (index_t i = b_items * t / nt, end = b_items * (t + 1) / nt; i < end; ++i) {
       const index_t q = i / strips, s = i % strips, kc = chunk_depth(q);
+      if (strip_in_place(s)) continue;
       pack_b_strip<kNr>(trans_b, b, ldb, q * kKc, kc, s * kNr, std::min(kNr, n - s * kNr),
                         packed_b + q * kKc * strips * kNr + s * kc * kNr);
     }
-    if (nt > 1) parallel_barrier();
+    if (nt > 1 && packs_b) parallel_barrier();
     // This thread's tasks, a row block at a time: per depth chunk, the block's panels of
     // op(A) are packed just before use (mc x kKc floats, in L2) unless prepacked, then every
     // task of the block in this thread's range runs that chunk.
@@ -360,10 +376,12 @@ void gemm_direct(bool trans_a, bool trans_b, index_t m, index_t n, index_t k, fl
         for (index_t task = task0; task < task1; ++task) {
           const index_t s0 = (task % col_groups) * group_strips, s1 = std::min(strips, s0 + group_strips);
           for (index_t s = s0; s < s1; ++s) {
-            const float* pb = packed_b + q * kKc * strips * kNr + s * kc * kNr;
             const index_t j0 = s * kNr, nr = std::min(kNr, n - j0);
+            const bool in_place = strip_in_place(s);
+            const float* pb = in_place ? b + q * kKc * ldb + j0 : packed_b + q * kKc * strips * kNr + s * kc * kNr;
+            const index_t ldpb = in_place ? ldb : kNr;
             for (index_t ir = 0; ir < rows; ir += kMr)
-              run_kernel<Isa>(kc, pa + (ir / kMr) * kc * kMr, pb, c + (i0 + ir) * ldc + j0, ldc,
+              run_kernel<Isa>(kc, pa + (ir / kMr) * kc * kMr, pb, ldpb, c + (i0 + ir) * ldc + j0, ldc,
                               std::min(kMr, rows - ir), nr, alpha, merge, beta);
           }
         }

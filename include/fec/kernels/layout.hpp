@@ -2,11 +2,14 @@
 // concat along a dimension, index_select, and their scatter counterparts for backward.
 #pragma once
 
+#include <algorithm>
+#include <iterator>
 #include <numeric>
 #include <vector>
 
 #include "fec/core/parallel.hpp"
 #include "fec/core/tensor.hpp"
+#include "fec/kernels/reduce.hpp"  // reduce_view: the [outer, n, inner] view around a dimension
 
 namespace fec::kernels {
 
@@ -53,6 +56,22 @@ inline Shape inverse_permutation(const Shape& perm) {
   return inv;
 }
 
+namespace detail {
+
+/// Items of `per_item` elements per parallel task: about 16K elements, at least one item.
+inline index_t copy_grain(index_t per_item) { return std::max<index_t>(1, 16384 / std::max<index_t>(per_item, 1)); }
+
+/// Calls row(o, j) for every o < outer, j < len, split across threads by (o, j) rows of
+/// `inner` elements. Each row writes its own output elements, so any split gives the same bits.
+template <class Row>
+void for_each_row(index_t outer, index_t len, index_t inner, Row&& row) {
+  parallel_for(0, outer * len, copy_grain(inner), [&](index_t lo, index_t hi) {
+    for (index_t r = lo; r < hi; ++r) row(r / len, r % len);
+  });
+}
+
+}  // namespace detail
+
 /// Elements start, start+step, ... (< end) along `dim`; a strided copy.
 template <std::floating_point T>
 Tensor<T> slice(const Tensor<T>& x, index_t dim, index_t start, index_t end, index_t step) {
@@ -60,30 +79,28 @@ Tensor<T> slice(const Tensor<T>& x, index_t dim, index_t start, index_t end, ind
   const index_t len = end > start ? (end - start + step - 1) / step : 0;
   shape[dim] = len;
   Tensor<T> out = Tensor<T>::empty(shape);
-  index_t outer = 1, inner = 1;
-  for (index_t d = 0; d < dim; ++d) outer *= x.shape()[d];
-  for (index_t d = dim + 1; d < x.dim(); ++d) inner *= x.shape()[d];
-  const index_t n = x.shape()[dim];
-  for (index_t o = 0; o < outer; ++o)
-    for (index_t j = 0; j < len; ++j)
-      std::copy_n(x.data() + (o * n + start + j * step) * inner, inner,
-                  out.data() + (o * len + j) * inner);
+  const auto v = reduce_view(x.shape(), dim);
+  const T* px = x.data();
+  T* po = out.data();
+  detail::for_each_row(v.outer, len, v.inner, [&](index_t o, index_t j) {
+    std::copy_n(px + (o * v.n + start + j * step) * v.inner, v.inner, po + (o * len + j) * v.inner);
+  });
   return out;
 }
 
-/// Adds `g` (a slice's gradient) into `into` at the slice's positions.
+/// Adds `g` (a slice's gradient) into `into` at the slice's positions (distinct for step > 0,
+/// so rows never share an element).
 template <std::floating_point T>
 void slice_scatter_add(Tensor<T>& into, const Tensor<T>& g, index_t dim, index_t start, index_t step) {
-  index_t outer = 1, inner = 1;
-  for (index_t d = 0; d < dim; ++d) outer *= into.shape()[d];
-  for (index_t d = dim + 1; d < into.dim(); ++d) inner *= into.shape()[d];
-  const index_t n = into.shape()[dim], len = g.shape()[dim];
-  for (index_t o = 0; o < outer; ++o)
-    for (index_t j = 0; j < len; ++j) {
-      T* dst = into.data() + (o * n + start + j * step) * inner;
-      const T* src = g.data() + (o * len + j) * inner;
-      for (index_t i = 0; i < inner; ++i) dst[i] += src[i];
-    }
+  const auto v = reduce_view(into.shape(), dim);
+  const index_t len = g.shape()[dim];
+  T* pi = into.data();
+  const T* pg = g.data();
+  detail::for_each_row(v.outer, len, v.inner, [&](index_t o, index_t j) {
+    T* dst = pi + (o * v.n + start + j * step) * v.inner;
+    const T* src = pg + (o * len + j) * v.inner;
+    for (index_t i = 0; i < v.inner; ++i) dst[i] += src[i];
+  });
 }
 
 /// Rows indices[k] of `x` along `dim`, in order (indices may repeat).
@@ -93,29 +110,37 @@ Tensor<T> index_select(const Tensor<T>& x, index_t dim, const std::vector<index_
   const index_t len = static_cast<index_t>(indices.size());
   shape[dim] = len;
   Tensor<T> out = Tensor<T>::empty(shape);
-  index_t outer = 1, inner = 1;
-  for (index_t d = 0; d < dim; ++d) outer *= x.shape()[d];
-  for (index_t d = dim + 1; d < x.dim(); ++d) inner *= x.shape()[d];
-  const index_t n = x.shape()[dim];
-  for (index_t o = 0; o < outer; ++o)
-    for (index_t j = 0; j < len; ++j)
-      std::copy_n(x.data() + (o * n + indices[j]) * inner, inner, out.data() + (o * len + j) * inner);
+  const auto v = reduce_view(x.shape(), dim);
+  const T* px = x.data();
+  T* po = out.data();
+  detail::for_each_row(v.outer, len, v.inner, [&](index_t o, index_t j) {
+    std::copy_n(px + (o * v.n + indices[j]) * v.inner, v.inner, po + (o * len + j) * v.inner);
+  });
   return out;
 }
 
-/// Adds g's rows into `into` at rows indices[k] along `dim` (repeats accumulate).
+/// Adds g's rows into `into` at rows indices[k] along `dim` (repeats accumulate, in k order).
+/// Threads split the [outer, inner] columns, each adding every k for its own columns, so the
+/// order of the sums, and the bits, do not depend on the thread count.
 template <std::floating_point T>
 void index_add(Tensor<T>& into, index_t dim, const std::vector<index_t>& indices, const Tensor<T>& g) {
-  index_t outer = 1, inner = 1;
-  for (index_t d = 0; d < dim; ++d) outer *= into.shape()[d];
-  for (index_t d = dim + 1; d < into.dim(); ++d) inner *= into.shape()[d];
-  const index_t n = into.shape()[dim], len = static_cast<index_t>(indices.size());
-  for (index_t o = 0; o < outer; ++o)
-    for (index_t j = 0; j < len; ++j) {
-      T* dst = into.data() + (o * n + indices[j]) * inner;
-      const T* src = g.data() + (o * len + j) * inner;
-      for (index_t i = 0; i < inner; ++i) dst[i] += src[i];
-    }
+  const auto v = reduce_view(into.shape(), dim);
+  const index_t len = static_cast<index_t>(indices.size());
+  T* pi = into.data();
+  const T* pg = g.data();
+  parallel_for(0, v.outer * v.inner, detail::copy_grain(len),
+               [&](index_t lo, index_t hi) {
+                 while (lo < hi) {  // one outer slab's column range at a time
+                   const index_t o = lo / v.inner, i0 = lo % v.inner;
+                   const index_t i1 = std::min(v.inner, i0 + (hi - lo));
+                   for (index_t j = 0; j < len; ++j) {
+                     T* dst = pi + (o * v.n + indices[j]) * v.inner;
+                     const T* src = pg + (o * len + j) * v.inner;
+                     for (index_t i = i0; i < i1; ++i) dst[i] += src[i];
+                   }
+                   lo += i1 - i0;
+                 }
+               });
 }
 
 /// Concatenation along `dim`; all other sizes must agree (checked by the caller).
@@ -123,6 +148,7 @@ void index_add(Tensor<T>& into, index_t dim, const std::vector<index_t>& indices
 template <std::floating_point T, class Range, class Get>
 Tensor<T> concat(const Range& xs, index_t dim, Get get) {
   const Shape& first = get(*xs.begin()).shape();
+  const index_t pieces = static_cast<index_t>(std::size(xs));
   index_t total = 0, outer = 1, inner = 1;
   for (const auto& x : xs) total += get(x).shape()[dim];
   for (index_t d = 0; d < dim; ++d) outer *= first[d];
@@ -130,15 +156,23 @@ Tensor<T> concat(const Range& xs, index_t dim, Get get) {
   Shape shape = first;
   shape[dim] = total;
   Tensor<T> out = Tensor<T>::empty(shape);
-  for (index_t o = 0; o < outer; ++o) {
-    index_t pos = 0;
-    for (const auto& x : xs) {
-      const Tensor<T>& t = get(x);
-      const index_t n = t.shape()[dim];
-      std::copy_n(t.data() + o * n * inner, n * inner, out.data() + (o * total + pos) * inner);
-      pos += n;
-    }
-  }
+  // One (outer row, piece) copy per task item; a task finds where its first piece starts
+  // along dim once and walks on from there (no allocation: see ops::concat).
+  auto piece = [&](index_t p) -> const Tensor<T>& { return get(*(std::begin(xs) + p)); };
+  T* po = out.data();
+  parallel_for(0, outer * pieces, detail::copy_grain(total * inner / std::max<index_t>(pieces, 1)),
+               [&](index_t lo, index_t hi) {
+                 index_t pos = 0;
+                 for (index_t p = 0; p < lo % pieces; ++p) pos += piece(p).shape()[dim];
+                 for (index_t r = lo; r < hi; ++r) {
+                   const index_t o = r / pieces, p = r % pieces;
+                   if (p == 0) pos = 0;
+                   const Tensor<T>& t = piece(p);
+                   const index_t n = t.shape()[dim];
+                   std::copy_n(t.data() + o * n * inner, n * inner, po + (o * total + pos) * inner);
+                   pos += n;
+                 }
+               });
   return out;
 }
 

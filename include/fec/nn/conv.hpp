@@ -111,10 +111,14 @@ class ConvNd : public Module {
   }
 
   /// x (N, in, spatial...) -> (N, out, spatial'...)
+  /// Where no gradient reaches the weight (NoGradGuard, a frozen module), the weights packed
+  /// for the GEMM are kept across calls until they change (kernels::PackedLhsCache); same bits.
   Var<T> forward(const Var<T>& x) const {
     return ops::detail::conv_nd<D>(x, weight_.var(), bias_.defined() ? &bias_.var() : nullptr, params(),
-                                   detail::conv_forward_name<D>(false));
+                                   detail::conv_forward_name<D>(false), &packed_weight_);
   }
+  /// Bytes of the packed weights this module keeps (0 until an inference call packs them).
+  std::size_t packed_weight_bytes() const { return packed_weight_.bytes(); }
   Var<T> operator()(const Var<T>& x) const { return forward(x); }
 
   void visit(Visitor<T>& v) {
@@ -136,6 +140,7 @@ class ConvNd : public Module {
   Options options_;
   Parameter<T> weight_;
   Parameter<T> bias_;
+  kernels::PackedLhsCache packed_weight_;  // mutable inside: forward() is const and may run on several threads
 };
 
 template <std::floating_point T = float>

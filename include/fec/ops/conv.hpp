@@ -249,13 +249,14 @@ ConvPadAmounts<D> resolve_conv_padding(const char* call, const ConvFuncOptions<D
 }
 
 template <std::size_t D, std::floating_point T>
-Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvFuncOptions<D>& p, const char* call);
+Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvFuncOptions<D>& p, const char* call,
+               const kernels::PackedLhsCache* weight_cache = nullptr);
 
 /// conv_nd with padding 'same' / 'valid' or causal: the symmetric part of the padding goes
 /// to the kernel, the rest is an explicit zero pad of the input first.
 template <std::size_t D, std::floating_point T>
 Var<T> conv_nd_resolved(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvFuncOptions<D>& p,
-                        const char* call) {
+                        const char* call, const kernels::PackedLhsCache* weight_cache) {
   check_conv_ranks<D>(call, x.shape(), w.shape(), p.groups, "[C_out, C_in/groups, kernel...]");
   check_window_params<D>(call, p.stride, p.padding, p.dilation);
   // The channel checks of conv_geometry, before the padding copy changes the input's shape.
@@ -279,19 +280,25 @@ Var<T> conv_nd_resolved(const Var<T>& x, const Var<T>& w, const Var<T>* bias, co
     asymmetric = asymmetric || a.front[i] != a.back[i];
   }
   q.padding = ExpandingArray<D>(sym);
-  if (!asymmetric) return conv_nd<D>(x, w, bias, q, call);
+  if (!asymmetric) return conv_nd<D>(x, w, bias, q, call, weight_cache);
   const Var<T> padded = pad_op(x, std::span<const index_t>(extra), PadMode::constant, std::nullopt, call);
-  return conv_nd<D>(padded, w, bias, q, call);
+  return conv_nd<D>(padded, w, bias, q, call, weight_cache);
 }
 
+/// `weight_cache` (a module's): keeps the packed weights across calls while they do not change.
+/// It is used only where no gradient reaches w (inference, a frozen module): a weight being
+/// trained changes every step, and its packed copy would be memory spent for one use.
 template <std::size_t D, std::floating_point T>
-Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvFuncOptions<D>& p, const char* call) {
+Var<T> conv_nd(const Var<T>& x, const Var<T>& w, const Var<T>* bias, const ConvFuncOptions<D>& p, const char* call,
+               const kernels::PackedLhsCache* weight_cache) {
   if (!p.padding.is_explicit() || p.temporal_padding != TemporalPadding::as_padding)
-    return conv_nd_resolved<D>(x, w, bias, p, call);
+    return conv_nd_resolved<D>(x, w, bias, p, call, weight_cache);
   const kernels::ConvGeometry g = conv_geometry<D>(x.shape(), w.shape(), p, call);
   check_bias(call, bias, g.out_channels);
   Tensor<T> y = Tensor<T>::empty(conv_output_shape<D>(g, g.out_channels, false));
-  kernels::conv_forward(g, x.value().data(), w.value().data(), bias ? bias->value().data() : nullptr, y.data());
+  const bool cache = weight_cache && !(autograd::is_grad_enabled() && w.requires_grad());
+  kernels::conv_forward(g, x.value().data(), w.value().data(), bias ? bias->value().data() : nullptr, y.data(),
+                        cache ? weight_cache : nullptr, w.value().version());
   auto rule = [g](autograd::Node<T>& n) {
     const bool need_x = n.input_needs_grad(0), need_w = n.input_needs_grad(1);
     Tensor<T> dx = need_x ? Tensor<T>::empty(n.input_shape(0)) : Tensor<T>();

@@ -6,6 +6,7 @@
 
 #include <cmath>
 
+#include "fec/kernels/elementwise.hpp"  // lane_sum
 #include "fec/kernels/reduce.hpp"
 #include "fec/ops/detail.hpp"
 
@@ -20,7 +21,8 @@ Tensor<T> softmax_forward(const Tensor<T>& x, index_t dim, bool log) {
   Tensor<T> y = Tensor<T>::empty(x.shape());
   const T* px = x.data();
   T* py = y.data();
-  parallel_for(0, v.outer, 1, [&](index_t lo, index_t hi) {
+  parallel_for(0, v.outer, std::max<index_t>(1, 16384 / std::max<index_t>(v.n * v.inner, 1)),
+               [&](index_t lo, index_t hi) {
     for (index_t o = lo; o < hi; ++o)
       for (index_t i = 0; i < v.inner; ++i) {
         const T* src = px + o * v.n * v.inner + i;
@@ -44,19 +46,39 @@ template <std::floating_point T>
 Tensor<T> softmax_backward(const Tensor<T>& g, const Tensor<T>& y, index_t dim, bool log) {
   const auto v = kernels::reduce_view(y.shape(), dim);
   Tensor<T> dx = Tensor<T>::empty(y.shape());
-  for (index_t o = 0; o < v.outer; ++o)
-    for (index_t i = 0; i < v.inner; ++i) {
-      const index_t base = o * v.n * v.inner + i;
-      T s = 0;
-      for (index_t r = 0; r < v.n; ++r) {
-        const index_t k = base + r * v.inner;
-        s += log ? g[k] : g[k] * y[k];
+  const T* pg = g.data();
+  const T* py = y.data();
+  T* pd = dx.data();
+  parallel_for(0, v.outer, std::max<index_t>(1, 16384 / std::max<index_t>(v.n * v.inner, 1)),
+               [&](index_t lo, index_t hi) {
+    for (index_t o = lo; o < hi; ++o) {
+      if (v.inner == 1) {  // along the last dimension: contiguous loops that vectorize
+        const T* go = pg + o * v.n;
+        const T* yo = py + o * v.n;
+        T* d = pd + o * v.n;
+        if (log) {
+          const T s = kernels::lane_sum(go, v.n);
+          for (index_t r = 0; r < v.n; ++r) d[r] = go[r] - std::exp(yo[r]) * s;
+        } else {
+          const T s = kernels::lane_sum(go, v.n, yo);
+          for (index_t r = 0; r < v.n; ++r) d[r] = yo[r] * (go[r] - s);
+        }
+        continue;
       }
-      for (index_t r = 0; r < v.n; ++r) {
-        const index_t k = base + r * v.inner;
-        dx[k] = log ? g[k] - std::exp(y[k]) * s : y[k] * (g[k] - s);
+      for (index_t i = 0; i < v.inner; ++i) {
+        const index_t base = o * v.n * v.inner + i;
+        T s = 0;
+        for (index_t r = 0; r < v.n; ++r) {
+          const index_t k = base + r * v.inner;
+          s += log ? pg[k] : pg[k] * py[k];
+        }
+        for (index_t r = 0; r < v.n; ++r) {
+          const index_t k = base + r * v.inner;
+          pd[k] = log ? pg[k] - std::exp(py[k]) * s : py[k] * (pg[k] - s);
+        }
       }
     }
+  });
   return dx;
 }
 
