@@ -275,7 +275,8 @@ TEST(Determinism, SumToMatchesADoubleReferenceOnEveryPath) {
   const std::vector<std::pair<fec::Shape, fec::Shape>> cases = {
       {{300, 700}, {700}}, {{300, 700}, {300, 1}}, {{4, 3, 5, 7}, {4, 1, 5, 1}},
       {{8, 60, 90}, {1, 60, 1}}, {{8, 60, 90}, {8, 1, 90}}, {{2, 3}, {1}}, {{5000}, {1}}};
-  for (const auto& [from, to] : cases) {
+  for (const auto& shapes : cases) {  // no structured binding: clang 14 cannot capture one in a lambda
+    const fec::Shape &from = shapes.first, &to = shapes.second;
     const Tensor<float> g = fec::randn<float>(from, gen);
     const Tensor<float> got = with_threads(2, [&] { return fec::kernels::sum_to(g, to); });
     ASSERT_EQ(got.shape(), to);
