@@ -44,7 +44,9 @@ TEST_P(BinsTest, MatchTheUnevenBinRule) {
   EXPECT_TRUE(fec::bitwise_equal(batched.value().reshape({b, 5}), u.value()));
   const Var<double> flat = binned_features(Var<double>(e), b);
   ASSERT_EQ(flat.shape(), (fec::Shape{b * 5}));
-  if (b > 1) EXPECT_EQ(flat.value()[5], u.value().at({1, 0}));  // bin 1 follows bin 0
+  if (b > 1) {
+    EXPECT_EQ(flat.value()[5], u.value().at({1, 0}));  // bin 1 follows bin 0
+  }
   EXPECT_TRUE(fec::testing::gradcheck([b](const std::vector<Var<double>>& x) { return binned_features(x[0], b); }, {e}));
 }
 INSTANTIATE_TEST_SUITE_P(Shapes, BinsTest,

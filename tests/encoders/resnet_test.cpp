@@ -69,9 +69,13 @@ TEST(ResNet, TrainingModeUsesBatchStatisticsAndUpdatesRunningOnes) {
   EXPECT_TRUE(allclose(y.value(), fixture_entry(fx, "train_64.output"), 1e-4));
   const auto buffers = fec::nn::named_buffers<float>(model);
   for (const auto& [n, b] : buffers) {
-    if (n == "bn1.running_mean") EXPECT_TRUE(allclose(b, fixture_entry(fx, "train_64.bn1_running_mean_after"), 1e-5));
-    if (n == "bn1.running_var") EXPECT_TRUE(allclose(b, fixture_entry(fx, "train_64.bn1_running_var_after"), 1e-5));
-    if (n == "bn1.num_batches_tracked") EXPECT_EQ(b.item(), 8.0f);
+    if (n == "bn1.running_mean") {
+      EXPECT_TRUE(allclose(b, fixture_entry(fx, "train_64.bn1_running_mean_after"), 1e-5));
+    } else if (n == "bn1.running_var") {
+      EXPECT_TRUE(allclose(b, fixture_entry(fx, "train_64.bn1_running_var_after"), 1e-5));
+    } else if (n == "bn1.num_batches_tracked") {
+      EXPECT_EQ(b.item(), 8.0f);
+    }
   }
 }
 
