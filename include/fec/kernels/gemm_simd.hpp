@@ -26,10 +26,12 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
+#include <utility>
 
 #include "fec/core/allocator.hpp"
 #include "fec/core/parallel.hpp"
@@ -251,35 +253,21 @@ __attribute__((target("avx2,fma"))) void kernel_avx2(index_t kc, const float* pa
   }
 }
 
-/// The micro-kernel for a panel's mr valid rows.
+/// The micro-kernels of `Isa` for 1 .. kMr rows: entry r - 1 is the one for r rows.
+template <GemmIsa Isa, std::size_t... I>
+constexpr auto kernel_table(std::index_sequence<I...>) {
+  if constexpr (Isa == GemmIsa::avx512)
+    return std::array{&kernel_avx512<static_cast<int>(I) + 1>...};
+  else
+    return std::array{&kernel_avx2<static_cast<int>(I) + 1>...};
+}
+
+/// The micro-kernel for a panel's mr valid rows (1 <= mr <= kMr).
 template <GemmIsa Isa>
 void run_kernel(index_t kc, const float* pa, const float* pb, index_t ldpb, float* c, index_t ldc, index_t mr,
                 index_t nr, float alpha, Merge merge, float beta) {
-  if constexpr (Isa == GemmIsa::avx512) {
-    switch (mr) {
-      case 12: kernel_avx512<12>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 11: kernel_avx512<11>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 10: kernel_avx512<10>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 9: kernel_avx512<9>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 8: kernel_avx512<8>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 7: kernel_avx512<7>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 6: kernel_avx512<6>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 5: kernel_avx512<5>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 4: kernel_avx512<4>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 3: kernel_avx512<3>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 2: kernel_avx512<2>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      default: kernel_avx512<1>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-    }
-  } else {
-    switch (mr) {
-      case 6: kernel_avx2<6>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 5: kernel_avx2<5>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 4: kernel_avx2<4>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 3: kernel_avx2<3>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      case 2: kernel_avx2<2>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-      default: kernel_avx2<1>(kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta); break;
-    }
-  }
+  static constexpr auto kernels = kernel_table<Isa>(std::make_index_sequence<Tile<Isa>::kMr>{});
+  kernels[static_cast<std::size_t>(mr - 1)](kc, pa, pb, ldpb, c, ldc, nr, alpha, merge, beta);
 }
 
 /// Multiply-adds each thread must get before a product uses more than one: entering a
